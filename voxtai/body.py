@@ -1,0 +1,138 @@
+"""Voxel bodies: materials, the paper's fixed morphologies, validation.
+
+A body is an integer matrix, row 0 at the top, with materials 0 (empty), 1 (rigid), 2 (soft),
+3 (horizontal actuator) and 4 (vertical actuator). Everything downstream assumes a body passed
+:func:`validate_body`, so that is where bad input is caught and named.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from voxtai.errors import VoxtaiError
+
+EMPTY, RIGID, SOFT, H_ACT, V_ACT = 0, 1, 2, 3, 4
+N_MATERIALS = 5
+ACTUATORS = (H_ACT, V_ACT)
+
+# Paper §7.1: all four are made of horizontal actuators only.
+NAMED_BODIES: dict[str, list[list[int]]] = {
+    "biped": [
+        [0, 0, 0, 0, 0],
+        [3, 3, 3, 3, 3],
+        [3, 3, 3, 3, 3],
+        [3, 3, 0, 3, 3],
+        [3, 3, 0, 3, 3],
+    ],
+    "worm": [
+        [0, 0, 0, 0, 0],
+        [0, 0, 0, 0, 0],
+        [0, 0, 0, 0, 0],
+        [3, 3, 3, 3, 3],
+        [3, 3, 3, 3, 3],
+    ],
+    "triped": [
+        [3, 3, 3, 3, 3],
+        [3, 3, 3, 3, 3],
+        [3, 0, 3, 0, 3],
+        [3, 0, 3, 0, 3],
+        [3, 0, 3, 0, 3],
+    ],
+    "block": [[3] * 5 for _ in range(5)],
+}
+
+
+def named_body(name: str) -> np.ndarray:
+    """One of the paper's fixed morphologies as an int64 matrix."""
+    if name not in NAMED_BODIES:
+        raise VoxtaiError(f"unknown body {name!r}; known: {', '.join(NAMED_BODIES)}")
+    return np.array(NAMED_BODIES[name], dtype=np.int64)
+
+
+def is_connected(body: np.ndarray) -> bool:
+    """True when the non-empty cells form one 4-connected component (and there is at least one)."""
+    filled = np.argwhere(body != EMPTY)
+    if len(filled) == 0:
+        return False
+    seen = {tuple(filled[0])}
+    stack = [tuple(filled[0])]
+    rows, cols = body.shape
+    while stack:
+        r, c = stack.pop()
+        for nr, nc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+            if 0 <= nr < rows and 0 <= nc < cols and body[nr, nc] != EMPTY and (nr, nc) not in seen:
+                seen.add((nr, nc))
+                stack.append((nr, nc))
+    return len(seen) == len(filled)
+
+
+def validate_body(body, name: str = "body", shape: tuple[int, int] | None = None) -> np.ndarray:
+    """Return `body` as an int64 matrix, or raise a VoxtaiError naming `name` and the problem."""
+    arr = np.asarray(body)
+    if arr.ndim != 2 or 0 in arr.shape:
+        raise VoxtaiError(f"{name}: a body must be a non-empty 2-D matrix, got shape {arr.shape}")
+    if shape is not None and arr.shape != tuple(shape):
+        raise VoxtaiError(f"{name}: expected a {shape[0]}x{shape[1]} body, got {arr.shape[0]}x{arr.shape[1]}")
+    if not np.issubdtype(arr.dtype, np.number) or not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
+        raise VoxtaiError(f"{name}: materials must be integers 0..4")
+    arr = arr.astype(np.int64)
+    if arr.min() < 0 or arr.max() >= N_MATERIALS:
+        bad = sorted(set(arr[(arr < 0) | (arr >= N_MATERIALS)].tolist()))
+        raise VoxtaiError(f"{name}: material(s) {bad} outside 0..4")
+    if not np.any(arr != EMPTY):
+        raise VoxtaiError(f"{name}: the body has no voxels")
+    if not is_connected(arr):
+        raise VoxtaiError(f"{name}: the body is disconnected (voxels must form one 4-connected piece)")
+    if not np.any(np.isin(arr, ACTUATORS)):
+        raise VoxtaiError(f"{name}: the body has no actuator (material 3 or 4)")
+    if np.count_nonzero(arr) == 1:
+        # EvoGym hands a one-voxel robot an uninitialised connection array (physics spec §7).
+        raise VoxtaiError(f"{name}: a one-voxel body is not supported")
+    return arr
+
+
+def body_to_string(body: np.ndarray) -> str:
+    """Rows joined by '/', e.g. '00000/33333/...': compact and readable in CSV files."""
+    return "/".join("".join(str(int(v)) for v in row) for row in body)
+
+
+def body_from_string(text: str, name: str = "body") -> np.ndarray:
+    rows = [r for r in text.strip().replace(",", "/").split("/") if r]
+    if not rows or any(not r.isdigit() for r in rows) or len({len(r) for r in rows}) != 1:
+        raise VoxtaiError(f"{name}: cannot read body string {text!r} (expected rows of digits separated by '/')")
+    return validate_body(np.array([[int(ch) for ch in r] for r in rows]), name)
+
+
+def load_body(spec: str) -> np.ndarray:
+    """A body from a name (biped|worm|triped|block), a body string, or a .npy/.npz/.txt file."""
+    if spec in NAMED_BODIES:
+        return named_body(spec)
+    path = Path(spec)
+    if path.suffix in {".npy", ".npz", ".txt", ".csv", ".json"} or path.exists():
+        if not path.exists():
+            raise VoxtaiError(f"{spec}: no such body file")
+        try:
+            if path.suffix == ".npy":
+                arr = np.load(path)
+            elif path.suffix == ".npz":
+                with np.load(path) as data:
+                    if "body" not in data:
+                        raise VoxtaiError(f"{spec}: the .npz file has no 'body' array")
+                    arr = data["body"]
+            elif path.suffix == ".json":
+                import json
+
+                arr = np.array(json.loads(path.read_text()))
+            else:
+                text = path.read_text().strip()
+                if "/" in text or "\n" not in text and text.isdigit():
+                    return body_from_string(text, spec)
+                arr = np.loadtxt(path, dtype=float, delimiter="," if "," in text else None, ndmin=2)
+        except VoxtaiError:
+            raise
+        except Exception as exc:  # malformed file of any kind: name it, no traceback
+            raise VoxtaiError(f"{spec}: cannot read body file ({exc})") from None
+        return validate_body(arr, spec)
+    return body_from_string(spec, spec)

@@ -1,0 +1,188 @@
+"""BatchSim: many heterogeneous Walker-v0 robots advanced together, state on the device.
+
+    sim = BatchSim([biped, worm], arch="cpu", precision="f64")
+    sim.step(actions)              # (B, max_actuators) target ratios, one env step (30 substeps)
+    sim.pos, sim.done, sim.reward  # torch tensors on the simulator's device
+
+A finished robot (goal, instability) is frozen while the others go on.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from voxtai import kernels
+from voxtai.backend import Backend, use_backend
+from voxtai.batch import pack
+from voxtai.errors import VoxtaiError
+from voxtai.mesh import VOXEL_SIZE, build_mesh
+
+
+class BatchSim:
+    def __init__(self, bodies: Sequence, names: Sequence[str] | None = None, arch: str = "cpu",
+                 precision: str = "f64"):
+        if len(bodies) == 0:
+            raise VoxtaiError("a batch needs at least one body")
+        self.names = list(names) if names is not None else [f"body {i}" for i in range(len(bodies))]
+        if len(self.names) != len(bodies):
+            raise VoxtaiError(f"{len(self.names)} names for {len(bodies)} bodies")
+        self.backend: Backend = use_backend(arch, precision)
+        self.meshes = [build_mesh(b, n) for b, n in zip(bodies, self.names)]
+        dev, dt = self.backend.device, self.backend.dtype
+        self.topology = pack(self.meshes, dev, dt)
+        shape_p = self.topology.rest_pos.shape
+        b, n_e = self.topology.edge_k.shape
+        n_v = self.topology.vox_points.shape[1]
+        self.n_actuators = self.topology.n_actuators.cpu().numpy()
+        self.max_actuators = int(self.n_actuators.max())
+
+        def zeros(*shape, dtype=dt):
+            return torch.zeros(shape, device=dev, dtype=dtype)
+
+        self.pos = zeros(*shape_p)
+        self.vel = zeros(*shape_p)
+        self.vel_true = zeros(*shape_p)
+        self.pos_last = zeros(*shape_p)
+        self._work = zeros(shape_p[0], shape_p[1], 10, 2)
+        self._edge_scratch = zeros(b, n_e, 2)
+        self._box = zeros(b, n_v, 4)
+        self.edge_goal = zeros(b, n_e)
+        self.edge_rest = zeros(b, n_e)
+        self.status = zeros(b, 4, dtype=torch.int32)
+        self.metrics = zeros(b, 4)
+        self._point_mask = (
+            torch.arange(shape_p[1], device=dev)[None, :] < self.topology.n_points[:, None]
+        )
+        self.reset()
+
+    @property
+    def batch_size(self) -> int:
+        return len(self.meshes)
+
+    def reset(self) -> None:
+        """Walker-v0 reset: rest positions, zero velocities, goals and rest lengths at build length."""
+        t = self.topology
+        self.pos.copy_(t.rest_pos)
+        self.pos_last.copy_(t.rest_pos)
+        self.vel.zero_()
+        self.vel_true.zero_()
+        self.edge_goal.copy_(t.edge_l0)
+        self.edge_rest.copy_(t.edge_l0)
+        self.status.zero_()
+        self.metrics.zero_()
+        com = self._com_x_now()
+        self.metrics[:, kernels.COM_X] = com
+        self.metrics[:, kernels.COM_X0] = com
+
+    def _com_x_now(self) -> torch.Tensor:
+        x = torch.where(self._point_mask, self.pos[..., 0], torch.zeros_like(self.pos[..., 0]))
+        return x.sum(dim=1) / self.topology.n_points.to(x.dtype)
+
+    def check_actions(self, actions) -> torch.Tensor:
+        """Actions as a (B, max_actuators) tensor on the device; a list of per-robot arrays is padded."""
+        dev, dt = self.backend.device, self.backend.dtype
+        if isinstance(actions, (list, tuple)):
+            if len(actions) != self.batch_size:
+                raise VoxtaiError(f"got actions for {len(actions)} robots, the batch has {self.batch_size}")
+            padded = torch.zeros((self.batch_size, max(self.max_actuators, 1)), dtype=dt, device=dev)
+            for r, a in enumerate(actions):
+                a = torch.as_tensor(np.asarray(a, dtype=np.float64) if not torch.is_tensor(a) else a)
+                if a.ndim != 1 or a.shape[0] != self.n_actuators[r]:
+                    raise VoxtaiError(
+                        f"{self.names[r]}: action array has shape {tuple(a.shape)}, "
+                        f"expected ({self.n_actuators[r]},) - one target ratio per actuator")
+                padded[r, : a.shape[0]] = a.to(device=dev, dtype=dt)
+            actions = padded
+        else:
+            actions = torch.as_tensor(actions)
+            if actions.shape != (self.batch_size, self.max_actuators):
+                raise VoxtaiError(
+                    f"action array has shape {tuple(actions.shape)}, expected "
+                    f"({self.batch_size}, {self.max_actuators}) - one row per robot, padded to the most actuators")
+            actions = actions.to(device=dev, dtype=dt).contiguous()
+        bad = torch.isnan(actions).any(dim=1)
+        if bool(bad.any()):
+            names = [self.names[i] for i in torch.nonzero(bad).flatten().tolist()]
+            raise VoxtaiError(f"NaN action for {', '.join(names[:5])}{' ...' if len(names) > 5 else ''}")
+        return actions
+
+    def step(self, actions, n_steps: int = 1) -> None:
+        """Hold `actions` for n_steps env steps (each 30 substeps) on every unfinished robot."""
+        a = self.check_actions(actions)
+        t = self.topology
+        kernels.advance(
+            n_steps, a, self.pos, self.vel, self.vel_true, self.pos_last, self._work,
+            self._edge_scratch, self._box, self.status, self.metrics, self.edge_goal, self.edge_rest,
+            t.n_points, t.n_edges, t.n_voxels, t.n_surface, t.edge_ends, t.edge_k, t.edge_l0,
+            t.edge_act, t.vox_points, t.vox_edges, t.vox_flags, t.vox_info,
+        )
+
+    # What later stages read, all on the device.
+    @property
+    def done(self) -> torch.Tensor:
+        return self.status[:, kernels.DONE].bool()
+
+    @property
+    def steps(self) -> torch.Tensor:
+        return self.status[:, kernels.STEPS]
+
+    @property
+    def unstable(self) -> torch.Tensor:
+        return self.status[:, kernels.UNSTABLE].bool()
+
+    @property
+    def reached_goal(self) -> torch.Tensor:
+        return self.status[:, kernels.GOAL].bool()
+
+    @property
+    def reward(self) -> torch.Tensor:
+        """Walker-v0 reward of each robot's last step."""
+        return self.metrics[:, kernels.LAST_REWARD]
+
+    @property
+    def total_reward(self) -> torch.Tensor:
+        return self.metrics[:, kernels.REWARD_SUM]
+
+    @property
+    def com_x(self) -> torch.Tensor:
+        return self.metrics[:, kernels.COM_X]
+
+    @property
+    def com_x0(self) -> torch.Tensor:
+        return self.metrics[:, kernels.COM_X0]
+
+    def voxel_corners(self, field: torch.Tensor) -> torch.Tensor:
+        """(B, NV, 4, 2) values of `field` at each voxel's corners TL, TR, BR, BL."""
+        b, n_v, _ = self.topology.vox_points.shape
+        idx = self.topology.vox_points.long().reshape(b, n_v * 4, 1).expand(-1, -1, 2)
+        return torch.gather(field, 1, idx).reshape(b, n_v, 4, 2)
+
+    def voxel_volume(self) -> torch.Tensor:
+        """(B, NV) shoelace area of each voxel's corner polygon (rest: 0.01); padding is 0."""
+        c = self.voxel_corners(self.pos)
+        x, y = c[..., 0], c[..., 1]
+        area = 0.5 * torch.abs((x * torch.roll(y, -1, dims=2) - torch.roll(x, -1, dims=2) * y).sum(dim=2))
+        return area * self.voxel_mask()
+
+    def voxel_velocity(self) -> torch.Tensor:
+        """(B, NV, 2) mean RK4 velocity of each voxel's four corners; padding is 0."""
+        return self.voxel_corners(self.vel).mean(dim=2) * self.voxel_mask()[..., None]
+
+    def voxel_mask(self) -> torch.Tensor:
+        n_v = self.topology.vox_points.shape[1]
+        mask = torch.arange(n_v, device=self.pos.device)[None, :] < self.topology.n_voxels[:, None]
+        return mask.to(self.pos.dtype)
+
+    def positions(self, robot: int, grid_units: bool = True) -> np.ndarray:
+        """(2, n_points) positions of one robot, EvoGym's point order, like `object_pos_at_time`."""
+        n = self.meshes[robot].n_points
+        p = self.pos[robot, :n].double().cpu().numpy().T
+        return p / VOXEL_SIZE if grid_units else p
+
+    def velocities(self, robot: int, grid_units: bool = True) -> np.ndarray:
+        n = self.meshes[robot].n_points
+        v = self.vel[robot, :n].double().cpu().numpy().T
+        return v / VOXEL_SIZE if grid_units else v
