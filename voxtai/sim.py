@@ -21,6 +21,15 @@ from voxtai.errors import VoxtaiError
 from voxtai.mesh import VOXEL_SIZE, build_mesh
 
 
+def local_array_sizes(rows: int, cols: int) -> tuple[int, int, int]:
+    """Upper bounds on points, edges and voxels of any body in a rows x cols box.
+
+    Points: every grid corner, plus one duplicate per interior corner where two voxels touch
+    only diagonally. Edges: at most 4 sides and 2 diagonals per voxel.
+    """
+    return (rows + 1) * (cols + 1) + (rows - 1) * (cols - 1), 6 * rows * cols, rows * cols
+
+
 class BatchSim:
     def __init__(self, bodies: Sequence, names: Sequence[str] | None = None, arch: str = "cpu",
                  precision: str = "f64"):
@@ -34,8 +43,7 @@ class BatchSim:
         dev, dt = self.backend.device, self.backend.dtype
         self.topology = pack(self.meshes, dev, dt)
         shape_p = self.topology.rest_pos.shape
-        b, n_e = self.topology.edge_k.shape
-        n_v = self.topology.vox_points.shape[1]
+        b = self.topology.edge_k.shape[0]
         self.n_actuators = self.topology.n_actuators.cpu().numpy()
         self.max_actuators = int(self.n_actuators.max())
 
@@ -46,11 +54,9 @@ class BatchSim:
         self.vel = zeros(*shape_p)
         self.vel_true = zeros(*shape_p)
         self.pos_last = zeros(*shape_p)
-        self._work = zeros(shape_p[0], shape_p[1], 10, 2)
-        self._edge_scratch = zeros(b, n_e, 2)
-        self._box = zeros(b, n_v, 4)
-        self.edge_goal = zeros(b, n_e)
-        self.edge_rest = zeros(b, n_e)
+        # Sizes of the kernel's thread-local arrays: one compiled kernel per bounding-box size.
+        rows, cols = max(m.body.shape[0] for m in self.meshes), max(m.body.shape[1] for m in self.meshes)
+        self._local_sizes = local_array_sizes(rows, cols)
         self.status = zeros(b, 4, dtype=torch.int32)
         self.metrics = zeros(b, 4)
         self._point_mask = (
@@ -69,8 +75,6 @@ class BatchSim:
         self.pos_last.copy_(t.rest_pos)
         self.vel.zero_()
         self.vel_true.zero_()
-        self.edge_goal.copy_(t.edge_l0)
-        self.edge_rest.copy_(t.edge_l0)
         self.status.zero_()
         self.metrics.zero_()
         com = self._com_x_now()
@@ -114,9 +118,8 @@ class BatchSim:
         a = self.check_actions(actions)
         t = self.topology
         kernels.advance(
-            n_steps, a, self.pos, self.vel, self.vel_true, self.pos_last, self._work,
-            self._edge_scratch, self._box, self.status, self.metrics, self.edge_goal, self.edge_rest,
-            t.n_points, t.n_edges, t.n_voxels, t.n_surface, t.edge_ends, t.edge_k, t.edge_l0,
+            n_steps, *self._local_sizes, a, self.pos, self.vel, self.vel_true, self.pos_last,
+            self.status, self.metrics, t.n_points, t.n_edges, t.n_voxels, t.n_surface, t.edge_ends, t.edge_k, t.edge_l0,
             t.edge_act, t.vox_points, t.vox_edges, t.vox_flags, t.vox_info,
         )
 
