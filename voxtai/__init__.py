@@ -2,6 +2,6 @@
 
 import os
 
-os.environ.setdefault("TI_LOG_LEVEL", "warn")  # keep Taichi's start-up banner out of CLI output
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")  # keep Taichi's banner out of CLI output
 
 __version__ = "0.1.0"

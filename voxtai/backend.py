@@ -7,6 +7,8 @@ those come from the on-disk cache after the first run.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,16 +57,16 @@ def use_backend(arch: str = "cpu", precision: str = "f64") -> Backend:
         raise VoxtaiError("arch 'cuda' asked for, but torch sees no CUDA GPU on this machine")
     import taichi as ti
 
-    ti.init(
-        arch=ti.cuda if arch == "cuda" else ti.cpu,
-        default_fp=ti.f64 if precision == "f64" else ti.f32,
-        default_ip=ti.i32,
-        offline_cache=True,
-        offline_cache_file_path=str(cache_dir()),
-        log_level=ti.WARN,
-        fast_math=False,  # fidelity: no reassociation, no approximate division or sqrt
-        random_seed=0,
-    )
+    with contextlib.redirect_stdout(io.StringIO()):  # Taichi announces its arch on stdout
+        ti.init(
+            arch=ti.cuda if arch == "cuda" else ti.cpu,
+            default_fp=ti.f64 if precision == "f64" else ti.f32,
+            default_ip=ti.i32,
+            offline_cache=True,
+            offline_cache_file_path=str(cache_dir()),
+            log_level=ti.WARN,
+            fast_math=False,  # fidelity: no reassociation, no approximate division or sqrt
+        )
     if arch == "cuda" and ti.lang.impl.current_cfg().arch != ti.cuda:
         raise VoxtaiError("Taichi could not start on CUDA on this machine")
     _current = wanted

@@ -123,6 +123,10 @@ class BatchSim:
             t.edge_act, t.vox_points, t.vox_edges, t.vox_flags, t.vox_info,
         )
 
+    def halt(self, mask: torch.Tensor) -> None:
+        """End the episodes of the robots in `mask` (e.g. at the time limit): they no longer move."""
+        self.status[:, kernels.DONE] |= mask.to(device=self.status.device, dtype=torch.int32)
+
     # What later stages read, all on the device.
     @property
     def done(self) -> torch.Tensor:

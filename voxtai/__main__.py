@@ -1,0 +1,3 @@
+from voxtai.cli import main
+
+main()

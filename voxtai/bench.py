@@ -1,0 +1,92 @@
+"""`voxtai bench`: robot-steps per second of the batched simulator, optionally against EvoGym.
+
+The workload is a mix of the paper's four bodies and random bodies grown by the paper's operator
+(the bodies evolution actually evaluates), driven by a sine schedule, with full physics. EvoGym,
+when asked for, runs the same bodies and actions in a subprocess in the same run, so the ratio
+compares two measurements taken on the same machine at the same time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import resource
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from voxtai.body import NAMED_BODIES, named_body
+from voxtai.errors import VoxtaiError
+from voxtai.mutation import random_body
+from voxtai.oracle import EVOGYM_BENCH
+from voxtai.sim import BatchSim
+
+
+@dataclass
+class BenchResult:
+    batch: int
+    precision: str
+    arch: str
+    robot_steps_per_s: float
+    first_call_s: float  # compile, or load from the offline cache
+    peak_memory_mb: float
+
+
+def bench_bodies(count: int, seed: int = 0) -> list[np.ndarray]:
+    """Half the paper's bodies (cycled), half random grown bodies."""
+    rng = np.random.default_rng(seed)
+    paper = [named_body(n) for n in NAMED_BODIES]
+    return [paper[i % 4] if i % 2 == 0 else random_body(rng) for i in range(count)]
+
+
+def sine_schedule(sim: BatchSim, t: int) -> torch.Tensor:
+    phase = 0.9 * torch.arange(sim.max_actuators, dtype=torch.float64)
+    row = 1.1 + 0.5 * torch.sin(2 * math.pi * t / 25 + phase)
+    return row.expand(sim.batch_size, -1).to(device=sim.backend.device, dtype=sim.backend.dtype)
+
+
+def _peak_memory_mb(arch: str) -> float:
+    if arch == "cuda":
+        return torch.cuda.max_memory_allocated() / 2**20
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def run_voxtai(batch: int, steps: int, precision: str, arch: str) -> BenchResult:
+    sim = BatchSim(bench_bodies(batch), arch=arch, precision=precision)
+    start = time.perf_counter()
+    sim.step(sine_schedule(sim, 0))
+    if arch == "cuda":
+        torch.cuda.synchronize()
+    first_call = time.perf_counter() - start
+    done_before = int(sim.steps.sum())
+    start = time.perf_counter()
+    for t in range(1, steps + 1):
+        sim.step(sine_schedule(sim, t))
+    if arch == "cuda":
+        torch.cuda.synchronize()
+    elapsed = time.perf_counter() - start
+    robot_steps = int(sim.steps.sum()) - done_before  # robots that ended early stop counting
+    return BenchResult(batch, precision, arch, robot_steps / elapsed, first_call, _peak_memory_mb(arch))
+
+
+def run_evogym(python: str, n_bodies: int, steps: int) -> float:
+    """Robot-steps/s of one EvoGym process on the first `n_bodies` bodies of the same mix."""
+    bodies = [b.tolist() for b in bench_bodies(n_bodies)]
+    with tempfile.TemporaryDirectory() as tmp:
+        job = Path(tmp) / "job.json"
+        job.write_text(json.dumps({"bodies": bodies, "steps": steps}))
+        try:
+            proc = subprocess.run([python, str(EVOGYM_BENCH), str(job)], capture_output=True, text=True,
+                                  timeout=1800)
+        except FileNotFoundError:
+            raise VoxtaiError(f"--vs-evogym: no such interpreter {python!r}") from None
+    if proc.returncode != 0:
+        last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        raise VoxtaiError(f"--vs-evogym: EvoGym run failed ({last}); does {python} have evogym==2.0.0?")
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    return result["robot_steps"] / result["seconds"]

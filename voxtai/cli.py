@@ -1,0 +1,120 @@
+"""The `voxtai` command line (Typer). Bad input ends in one line on stderr and exit code 1."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+from rich.console import Console
+from rich.progress import Progress
+from rich.table import Table
+
+from voxtai.errors import VoxtaiError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Batched EvoGym Walker-v0 simulation for co-optimising soft-robot bodies and controllers.")
+console = Console()
+
+
+def one_line_errors(fn):
+    """Turn VoxtaiError into a one-line message and exit code 1 instead of a traceback."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except VoxtaiError as exc:
+            Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            raise typer.Exit(1)
+
+    return wrapper
+
+
+PrecisionOpt = typer.Option("f64", "--precision", help="f64 (faithful, default) or f32 (faster, drifts)")
+ArchOpt = typer.Option("cpu", "--arch", help="cpu or cuda")
+
+
+@app.command()
+@one_line_errors
+def replay(
+    cases: List[Path] = typer.Argument(..., help="case .npz files with 'body' and 'actions'"),
+    out: Path = typer.Option(..., "--out", help="directory for <case name>.npz trajectories"),
+    precision: str = PrecisionOpt,
+    arch: str = ArchOpt,
+):
+    """Replay recorded actions (all cases in one batch) and compare with EvoGym's recordings."""
+    from voxtai.replay import load_case, parity, replay as run_replay, save_trajectory
+
+    loaded = [load_case(c) for c in cases]
+    names = [c.name for c in loaded]
+    if len(set(names)) != len(names):
+        raise VoxtaiError("two cases share a file name; their outputs would overwrite each other")
+    with console.status(f"replaying {len(loaded)} case(s) on {arch}/{precision}"):
+        trajectories = run_replay(loaded, arch=arch, precision=precision)
+    table = Table(title=f"replay ({arch}, {precision})")
+    for col in ("case", "steps", "EvoGym steps", "short-horizon max err", "horizon", "final COM x",
+                "EvoGym range", "verdict"):
+        table.add_column(col)
+    for case, traj in zip(loaded, trajectories):
+        save_trajectory(out / f"{case.name}.npz", traj)
+        p = parity(case, traj)
+        if p is None:
+            table.add_row(case.name, str(traj.steps), "-", "-", "-", f"{traj.final_com_x:.4f}", "-", "-")
+            continue
+        verdict = ("short " + ("ok" if p.short_ok else "FAIL") + ", long " + ("ok" if p.long_ok else "miss"))
+        table.add_row(case.name, str(p.steps), f"{p.reference_steps[0]}-{p.reference_steps[1]}",
+                      f"{p.short_error:.2e}", str(p.horizon), f"{p.final_com_x:.4f}",
+                      f"[{p.com_range[0]:.3f}, {p.com_range[1]:.3f}]", verdict)
+    console.print(table)
+    console.print(f"trajectories written to {out}/")
+
+
+@app.command()
+@one_line_errors
+def bench(
+    batch: List[int] = typer.Option([64, 256, 1024, 4096], "--batch", help="batch sizes"),
+    precision: List[str] = typer.Option(["f64", "f32"], "--precision"),
+    arch: str = ArchOpt,
+    steps: int = typer.Option(20, "--steps", help="env steps timed per measurement"),
+    vs_evogym: Optional[str] = typer.Option(None, "--vs-evogym", metavar="PYTHON",
+                                            help="a Python with evogym==2.0.0, run on the same bodies"),
+    evogym_bodies: int = typer.Option(8, "--evogym-bodies", help="bodies EvoGym runs (same mix)"),
+    evogym_steps: int = typer.Option(200, "--evogym-steps", help="EvoGym steps per body"),
+):
+    """Robot-steps/s (1 step = 30 substeps) on a mix of paper and random bodies."""
+    from voxtai.backend import use_backend
+    from voxtai.bench import run_evogym, run_voxtai
+
+    if any(b < 1 for b in batch) or steps < 1:
+        raise VoxtaiError("--batch and --steps must be positive")
+    for p in precision:
+        use_backend(arch, p)  # validates names and the device before any long run
+    evogym_rate = None
+    if vs_evogym:
+        with console.status(f"EvoGym: {evogym_bodies} bodies x {evogym_steps} steps"):
+            evogym_rate = run_evogym(vs_evogym, evogym_bodies, evogym_steps)
+        console.print(f"EvoGym 2.0.0, one process: {evogym_rate:,.0f} robot-steps/s")
+    table = Table(title=f"voxtai bench ({arch})")
+    for col in ("batch", "precision", "robot-steps/s", "x EvoGym", "first call s", "peak MB"):
+        table.add_column(col, justify="right")
+    with Progress(console=console, transient=True) as progress:
+        task = progress.add_task("benchmarking", total=len(batch) * len(precision))
+        for p in precision:
+            for b in batch:
+                r = run_voxtai(b, steps, p, arch)
+                ratio = f"{r.robot_steps_per_s / evogym_rate:.1f}" if evogym_rate else "-"
+                table.add_row(str(b), p, f"{r.robot_steps_per_s:,.0f}", ratio, f"{r.first_call_s:.2f}",
+                              f"{r.peak_memory_mb:,.0f}")
+                progress.advance(task)
+    console.print(table)
+
+
+def main():
+    app(prog_name="voxtai")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,189 @@
+"""Replay recorded action sequences in one batch and judge them against EvoGym's recordings.
+
+A case file (`tests/data/walker_*.npz`, format in tests/data/REFERENCE.md) holds `body` and
+`actions` (T, n_actuators), and optionally EvoGym's `pos`, `ens_envelope`, `ens_final_com_x` and
+`ens_steps`. The parity criterion is the reference README's:
+  short horizon: every point within 1e-6 grid units of EvoGym for the first half of the steps
+                 before chaos onset (first step where the re-run envelope exceeds 1e-6);
+  long horizon:  final COM x inside the widened range of EvoGym and its re-runs, and an
+                 episode length within 3 steps of theirs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from voxtai.body import validate_body
+from voxtai.errors import VoxtaiError
+from voxtai.sim import BatchSim
+
+SHORT_TOLERANCE = 1e-6  # grid units
+ONSET_THRESHOLD = 1e-6
+LENGTH_TOLERANCE = 3
+RANGE_MARGIN = 0.02  # grid units
+
+
+@dataclass
+class Case:
+    name: str
+    body: np.ndarray
+    actions: np.ndarray
+    reference: dict[str, np.ndarray]
+
+
+@dataclass
+class Trajectory:
+    pos: np.ndarray  # (T+1, 2, n_points) grid units
+    vel: np.ndarray
+    reward: np.ndarray  # (T,)
+    done: np.ndarray  # (T,) bool
+
+    @property
+    def steps(self) -> int:
+        return len(self.reward)
+
+    @property
+    def final_com_x(self) -> float:
+        return float(self.pos[-1, 0].mean())
+
+
+@dataclass
+class Parity:
+    horizon: int  # steps checked by the short-horizon criterion
+    short_error: float  # max point error over those steps (grid units)
+    final_com_x: float
+    com_range: tuple[float, float]  # EvoGym's widened range
+    steps: int
+    reference_steps: tuple[int, int]  # min and max of EvoGym's episode lengths
+
+    @property
+    def short_ok(self) -> bool:
+        return self.short_error <= SHORT_TOLERANCE
+
+    @property
+    def com_ok(self) -> bool:
+        return self.com_range[0] <= self.final_com_x <= self.com_range[1]
+
+    @property
+    def length_ok(self) -> bool:
+        lo, hi = self.reference_steps
+        return lo - LENGTH_TOLERANCE <= self.steps <= hi + LENGTH_TOLERANCE
+
+    @property
+    def long_ok(self) -> bool:
+        return self.com_ok and self.length_ok
+
+
+def load_case(path: str | Path) -> Case:
+    path = Path(path)
+    if not path.exists():
+        raise VoxtaiError(f"{path}: no such case file")
+    try:
+        with np.load(path) as data:
+            arrays = {k: data[k] for k in data.files}
+    except Exception as exc:
+        raise VoxtaiError(f"{path}: not a readable .npz case file ({exc})") from None
+    for key in ("body", "actions"):
+        if key not in arrays:
+            raise VoxtaiError(f"{path}: the case has no {key!r} array")
+    name = path.stem
+    body = validate_body(arrays["body"], name)
+    actions = np.asarray(arrays["actions"], dtype=np.float64)
+    n_act = int(np.isin(body, (3, 4)).sum())
+    if actions.ndim != 2 or actions.shape[1] != n_act or len(actions) == 0:
+        raise VoxtaiError(f"{name}: actions have shape {actions.shape}, expected (T, {n_act}) with T >= 1")
+    if np.isnan(actions).any():
+        raise VoxtaiError(f"{name}: actions contain NaN")
+    reference = {k: v for k, v in arrays.items() if k not in ("body", "actions")}
+    return Case(name, body, actions, reference)
+
+
+def _host(t: torch.Tensor) -> np.ndarray:
+    """A float64 numpy copy (a plain .numpy() of a CPU tensor would alias the live state)."""
+    return t.detach().to("cpu", torch.float64).numpy().copy()
+
+
+def replay(cases: list[Case], arch: str = "cpu", precision: str = "f64") -> list[Trajectory]:
+    """Run every case's actions, all cases in one batch; each stops at its end or its termination."""
+    sim = BatchSim([c.body for c in cases], names=[c.name for c in cases], arch=arch, precision=precision)
+    lengths = np.array([len(c.actions) for c in cases])
+    horizon = int(lengths.max())
+    width = sim.max_actuators
+    schedule = np.zeros((horizon, len(cases), width))
+    for r, c in enumerate(cases):
+        schedule[: len(c.actions), r, : c.actions.shape[1]] = c.actions
+        schedule[len(c.actions):, r, : c.actions.shape[1]] = 1.0  # never run: the robot is halted
+    schedule = torch.from_numpy(schedule).to(device=sim.backend.device, dtype=sim.backend.dtype)
+    pos, vel = [_host(sim.pos)], [_host(sim.vel)]
+    rewards, dones = [], []
+    ended = np.zeros(len(cases), dtype=bool)
+    end_step = lengths.copy()
+    for t in range(horizon):
+        sim.step(schedule[t])
+        pos.append(_host(sim.pos))
+        vel.append(_host(sim.vel))
+        rewards.append(_host(sim.reward))
+        done = sim.done.cpu().numpy()
+        dones.append(done)
+        newly = done & ~ended
+        end_step[newly] = t + 1
+        ended |= done
+        out_of_actions = (lengths == t + 1) & ~ended
+        if out_of_actions.any():
+            sim.halt(torch.from_numpy(out_of_actions).to(sim.backend.device))
+            ended |= out_of_actions
+        if ended.all():
+            break
+    pos_a, vel_a = np.stack(pos), np.stack(vel)
+    rew_a, done_a = np.stack(rewards), np.stack(dones)
+    out = []
+    for r, m in enumerate(sim.meshes):
+        steps = int(end_step[r])
+        scale = 1.0 / 0.1  # sim units -> grid units
+        out.append(Trajectory(
+            pos=pos_a[: steps + 1, r, : m.n_points].transpose(0, 2, 1) * scale,
+            vel=vel_a[: steps + 1, r, : m.n_points].transpose(0, 2, 1) * scale,
+            reward=rew_a[:steps, r].copy(),
+            done=done_a[:steps, r].copy(),
+        ))
+    return out
+
+
+def parity(case: Case, ours: Trajectory) -> Parity | None:
+    """Judge a replay against EvoGym's recording; None when the case holds no recording."""
+    ref = case.reference
+    if "pos" not in ref:
+        return None
+    ref_pos = ref["pos"]
+    envelope = ref.get("ens_envelope")
+    if envelope is not None and (envelope > ONSET_THRESHOLD).any():
+        horizon = int(np.argmax(envelope > ONSET_THRESHOLD)) // 2
+    else:  # EvoGym never diverges from itself: the whole episode
+        horizon = len(ref_pos) - 1
+    common = min(horizon, len(ref_pos) - 1, len(ours.pos) - 1)
+    if ours.pos.shape[2] != ref_pos.shape[2]:
+        raise VoxtaiError(f"{case.name}: EvoGym recorded {ref_pos.shape[2]} points, the mesh has {ours.pos.shape[2]}")
+    short_error = float(np.abs(ours.pos[: common + 1] - ref_pos[: common + 1]).max())
+    finals = [float(ref_pos[-1, 0].mean())] + [float(x) for x in ref.get("ens_final_com_x", [])]
+    lo, hi = min(finals), max(finals)
+    widen = (hi - lo) / 2 + RANGE_MARGIN
+    lengths = [len(ref_pos) - 1] + [int(s) for s in ref.get("ens_steps", [])]
+    return Parity(
+        horizon=common,
+        short_error=short_error,
+        final_com_x=ours.final_com_x,
+        com_range=(lo - widen, hi + widen),
+        steps=ours.steps,
+        reference_steps=(min(lengths), max(lengths)),
+    )
+
+
+def save_trajectory(path: Path, ours: Trajectory) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, pos=ours.pos, vel=ours.vel, reward=ours.reward, done=ours.done)
+    tmp.replace(path)
