@@ -209,9 +209,12 @@ def penetrate(C: tmpl, mc: tmpl, mu: tmpl, mids: tmpl, mflags: tmpl, fc: tmpl, f
                 n_len = length(normal)
                 friction = tau * FRICTION_GAIN * (-1.0) * DYNAMIC_FRICTION * n_len * ti.tanh(
                     q / (DYNAMIC_FRICTION * n_len))
-                add_contact(C, pid, normal + damp_p + friction)
-                add_contact(C, fids[sa], -(normal / 2 + damp_a / 2) - friction / 2)
-                add_contact(C, fids[se], -(normal / 2 + damp_e / 2) - friction / 2)
+                add_contact(C, pid, normal + damp_p)
+                add_contact(C, fids[sa], -(normal / 2 + damp_a / 2))
+                add_contact(C, fids[se], -(normal / 2 + damp_e / 2))
+                add_contact(C, pid, friction)
+                add_contact(C, fids[sa], -(friction / 2))
+                add_contact(C, fids[se], -(friction / 2))
 
 
 @ti.func
@@ -219,9 +222,9 @@ def contacts(b, P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, 
              vox_flags: tmpl, vox_info: tmpl):
     """Contact forces C from P and vel_true U; returns the instability count (spec §3.6, §4).
 
-    As in EvoGym, every touching pair of robot surface voxels runs R(X->Y) and R(Y->X) twice
-    (EvoGym visits both ordered pairs), and every touching robot-terrain pair once each way.
-    Only the summation order differs from EvoGym's tree traversal (spec §4, last note).
+    Every ordered pair (X, Y) of touching voxels, X a robot surface voxel and Y another robot
+    surface voxel or a terrain voxel, runs R(X->Y) then R(Y->X), so self contact counts twice as
+    in EvoGym. Only the summation order differs from EvoGym's tree traversal (spec §4).
     """
     for i in range(n):
         C[i, 0] = 0.0
@@ -250,33 +253,29 @@ def contacts(b, P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, 
         n_terrain = 0
         if x_lo[1] <= H:
             n_terrain = ti.max(g_hi - g_lo + 1, 0)
-        # Robot pairs X < Y; (X, Y) and (Y, X) are both handled here, each running R both ways.
-        for iy in range(ix + 1, n_surf + n_terrain):
+        for iy in range(n_surf + n_terrain):
             touching = False
             y = 0
             if iy < n_surf:
                 y = surface[iy]
-                touching = (box[y, 0] <= x_hi[0] and x_lo[0] <= box[y, 2]
+                touching = iy != ix and (box[y, 0] <= x_hi[0] and x_lo[0] <= box[y, 2]
                             and box[y, 1] <= x_hi[1] and x_lo[1] <= box[y, 3])
             else:
                 g = g_lo + iy - n_surf
                 touching = (ti.cast(g, float) * H <= x_hi[0] and x_lo[0] <= ti.cast(g + 1, float) * H
                             and 0.0 <= x_hi[1] and x_lo[1] <= H)
             if touching:
-                repeats = 1
                 if iy < n_surf:
                     if (ti.abs(vox_info[b, x, 0] - vox_info[b, y, 0]) > 1
                             or ti.abs(vox_info[b, x, 1] - vox_info[b, y, 1]) > 1):
-                        overlaps += 2  # the check counts ordered pairs
+                        overlaps += 1
                     yc, yu, yids, yflags = robot_voxel(b, y, P, U, vox_points, vox_flags)
-                    repeats = 2
                 else:
                     yc, yflags = ground_voxel(g_lo + iy - n_surf)
                     yu = ti.Matrix.zero(float, 4, 2)
                     yids = ti.Vector([-1, -1, -1, -1])
-                for _ in range(repeats):
-                    penetrate(C, xc, xu, xids, xflags, yc, yu, yids, yflags)
-                    penetrate(C, yc, yu, yids, yflags, xc, xu, xids, xflags)
+                penetrate(C, xc, xu, xids, xflags, yc, yu, yids, yflags)
+                penetrate(C, yc, yu, yids, yflags, xc, xu, xids, xflags)
     return overlaps
 
 
