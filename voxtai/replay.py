@@ -59,6 +59,8 @@ class Parity:
     com_range: tuple[float, float]  # EvoGym's widened range
     steps: int
     reference_steps: tuple[int, int]  # min and max of EvoGym's episode lengths
+    terminated: bool  # the episode ended by termination (goal or instability), not by running out
+    reference_terminated: bool
 
     @property
     def short_ok(self) -> bool:
@@ -75,7 +77,7 @@ class Parity:
 
     @property
     def long_ok(self) -> bool:
-        return self.com_ok and self.length_ok
+        return self.com_ok and self.length_ok and self.terminated == self.reference_terminated
 
 
 def load_case(path: str | Path) -> Case:
@@ -179,6 +181,8 @@ def parity(case: Case, ours: Trajectory) -> Parity | None:
         com_range=(lo - widen, hi + widen),
         steps=ours.steps,
         reference_steps=(min(lengths), max(lengths)),
+        terminated=bool(ours.done[-1]) if ours.steps else False,
+        reference_terminated=bool(ref["done"][-1]) if "done" in ref else False,
     )
 
 
