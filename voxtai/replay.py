@@ -19,6 +19,7 @@ import torch
 
 from voxtai.body import validate_body
 from voxtai.errors import VoxtaiError
+from voxtai.mesh import VOXEL_SIZE
 from voxtai.sim import BatchSim
 
 SHORT_TOLERANCE = 1e-6  # grid units
@@ -145,10 +146,9 @@ def replay(cases: list[Case], arch: str = "cpu", precision: str = "f64") -> list
     out = []
     for r, m in enumerate(sim.meshes):
         steps = int(end_step[r])
-        scale = 1.0 / 0.1  # sim units -> grid units
-        out.append(Trajectory(
-            pos=pos_a[: steps + 1, r, : m.n_points].transpose(0, 2, 1) * scale,
-            vel=vel_a[: steps + 1, r, : m.n_points].transpose(0, 2, 1) * scale,
+        out.append(Trajectory(  # sim units -> grid units
+            pos=pos_a[: steps + 1, r, : m.n_points].transpose(0, 2, 1) / VOXEL_SIZE,
+            vel=vel_a[: steps + 1, r, : m.n_points].transpose(0, 2, 1) / VOXEL_SIZE,
             reward=rew_a[:steps, r].copy(),
             done=done_a[:steps, r].copy(),
         ))
