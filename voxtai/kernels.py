@@ -222,9 +222,10 @@ def contacts(b, P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, 
              vox_flags: tmpl, vox_info: tmpl):
     """Contact forces C from P and vel_true U; returns the instability count (spec §3.6, §4).
 
-    Every ordered pair (X, Y) of touching voxels, X a robot surface voxel and Y another robot
-    surface voxel or a terrain voxel, runs R(X->Y) then R(Y->X), so self contact counts twice as
-    in EvoGym. Only the summation order differs from EvoGym's tree traversal (spec §4).
+    As in EvoGym, a touching pair of robot surface voxels runs R(X->Y) and R(Y->X) twice (EvoGym
+    visits both ordered pairs; here both visits happen when X < Y meets Y), and a touching
+    robot-terrain pair runs once each way. Only the summation order differs from EvoGym's tree
+    traversal (spec §4), which matters at the level of round-off.
     """
     for i in range(n):
         C[i, 0] = 0.0
@@ -253,12 +254,12 @@ def contacts(b, P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, 
         n_terrain = 0
         if x_lo[1] <= H:
             n_terrain = ti.max(g_hi - g_lo + 1, 0)
-        for iy in range(n_surf + n_terrain):
+        for iy in range(ix + 1, n_surf + n_terrain):  # robot pairs once, X < Y
             touching = False
             y = 0
             if iy < n_surf:
                 y = surface[iy]
-                touching = iy != ix and (box[y, 0] <= x_hi[0] and x_lo[0] <= box[y, 2]
+                touching = (box[y, 0] <= x_hi[0] and x_lo[0] <= box[y, 2]
                             and box[y, 1] <= x_hi[1] and x_lo[1] <= box[y, 3])
             else:
                 g = g_lo + iy - n_surf
@@ -268,8 +269,11 @@ def contacts(b, P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, 
                 if iy < n_surf:
                     if (ti.abs(vox_info[b, x, 0] - vox_info[b, y, 0]) > 1
                             or ti.abs(vox_info[b, x, 1] - vox_info[b, y, 1]) > 1):
-                        overlaps += 1
+                        overlaps += 2  # the check counts ordered pairs
                     yc, yu, yids, yflags = robot_voxel(b, y, P, U, vox_points, vox_flags)
+                    # EvoGym visits (X, Y) and (Y, X): each runs R(X->Y) and R(Y->X).
+                    penetrate(C, xc, xu, xids, xflags, yc, yu, yids, yflags)
+                    penetrate(C, yc, yu, yids, yflags, xc, xu, xids, xflags)
                 else:
                     yc, yflags = ground_voxel(g_lo + iy - n_surf)
                     yu = ti.Matrix.zero(float, 4, 2)
