@@ -1,0 +1,108 @@
+"""Controller inputs for the whole batch, computed on the simulator's device (method spec §3).
+
+Per grid cell, 8 numbers: material one-hot (5), volume (shoelace area, rest 0.01), mean corner
+velocity (2). Empty and out-of-box cells read as one-hot `1,0,0,0,0` and zeros. The time input is
+the step counter mod 25 as a raw integer. Nothing is normalised.
+
+  global:  (B, 8 * cells + 1)       the box's cells in reading order, then time
+  modular: (B, cells, 8 * 25 + 1)   one row per actuator (reading order, padded to `cells` rows):
+                                    its radius-2 Moore window, top row first, then time
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from voxtai.body import ACTUATORS, EMPTY, N_MATERIALS
+from voxtai.sim import BatchSim
+
+CELL_FEATURES = N_MATERIALS + 3
+WINDOW_RADIUS = 2
+WINDOW = 2 * WINDOW_RADIUS + 1
+TIME_PERIOD = 25
+
+
+@dataclass
+class CellLayout:
+    """Which voxel sits in which grid cell, for every robot; constant through an episode."""
+
+    shape: tuple[int, int]
+    cell_voxel: torch.Tensor  # (B, cells) long: voxel index, or -1 for an empty cell
+    cell_onehot: torch.Tensor  # (B, cells, 5) real
+    actuator_cells: torch.Tensor  # (B, cells) long: grid cell of the j-th actuator, padded with 0
+    actuator_mask: torch.Tensor  # (B, cells) bool
+    window_index: torch.Tensor  # (cells, 25) long: padded-grid cell of each window slot
+
+    @classmethod
+    def of(cls, sim: BatchSim) -> "CellLayout":
+        shapes = {m.body.shape for m in sim.meshes}
+        if len(shapes) != 1:
+            raise ValueError(f"controllers need one bounding box for the whole batch, got {sorted(shapes)}")
+        rows, cols = shapes.pop()
+        cells = rows * cols
+        dev, dt = sim.backend.device, sim.backend.dtype
+        t = sim.topology
+        info = t.vox_info.long()  # (B, NV, 3): row, col, material
+        real = torch.arange(info.shape[1], device=dev)[None, :] < t.n_voxels.long()[:, None]
+        cell = torch.where(real, info[..., 0] * cols + info[..., 1], cells)  # padding -> spare slot
+        voxel_ids = torch.arange(info.shape[1], device=dev).expand_as(cell)
+        cell_voxel = torch.full((sim.batch_size, cells + 1), -1, dtype=torch.long, device=dev)
+        cell_voxel.scatter_(1, cell, voxel_ids)
+        materials = torch.zeros((sim.batch_size, cells + 1), dtype=torch.long, device=dev)
+        materials.scatter_(1, cell, info[..., 2])
+        onehot = torch.nn.functional.one_hot(materials[:, :cells], N_MATERIALS).to(dt)
+        # Voxels are in reading order, so sorting actuator cells first keeps EvoGym's actuator order.
+        is_act = real & torch.isin(info[..., 2], torch.tensor(ACTUATORS, device=dev))
+        key = torch.where(is_act, cell, cells + 1)
+        order = torch.sort(key, dim=1, stable=True).values[:, :cells]
+        actuator_mask = order <= cells - 1
+        actuator_cells = torch.where(actuator_mask, order, 0)
+        if actuator_cells.shape[1] < cells:  # fewer voxel slots than cells: pad the rows
+            extra = cells - actuator_cells.shape[1]
+            actuator_cells = torch.nn.functional.pad(actuator_cells, (0, extra))
+            actuator_mask = torch.nn.functional.pad(actuator_mask, (0, extra))
+        # Window slot (dr, dc) of the cell (r, c) in a grid padded by the radius on every side.
+        wide = cols + 2 * WINDOW_RADIUS
+        r, c = torch.meshgrid(torch.arange(rows), torch.arange(cols), indexing="ij")
+        dr, dc = torch.meshgrid(torch.arange(WINDOW), torch.arange(WINDOW), indexing="ij")
+        window = (r.reshape(-1, 1) + dr.reshape(1, -1)) * wide + (c.reshape(-1, 1) + dc.reshape(1, -1))
+        return cls((rows, cols), cell_voxel[:, :cells], onehot, actuator_cells, actuator_mask, window.to(dev))
+
+
+def cell_features(sim: BatchSim, layout: CellLayout, volume_bug: bool = False) -> torch.Tensor:
+    """(B, cells, 8) per-cell blocks from the simulator's current state."""
+    volume = sim.voxel_volume()
+    if volume_bug:  # the paper code's integer volume array on fixed bodies (method spec §3.3)
+        volume = torch.trunc(volume)
+    velocity = sim.voxel_velocity()
+    idx = layout.cell_voxel.clamp(min=0)
+    present = (layout.cell_voxel >= 0).to(volume.dtype)
+    vol = torch.gather(volume, 1, idx) * present
+    vel = torch.gather(velocity, 1, idx.unsqueeze(-1).expand(-1, -1, 2)) * present.unsqueeze(-1)
+    return torch.cat([layout.cell_onehot, vol.unsqueeze(-1), vel], dim=-1)
+
+
+def time_input(sim: BatchSim) -> torch.Tensor:
+    """(B, 1) step counter mod 25, raw, in the simulator's precision."""
+    return (sim.steps % TIME_PERIOD).to(sim.backend.dtype).unsqueeze(-1)
+
+
+def global_observation(blocks: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
+    return torch.cat([blocks.flatten(1), time], dim=1)
+
+
+def modular_observation(blocks: torch.Tensor, time: torch.Tensor, layout: CellLayout) -> torch.Tensor:
+    """(B, cells, 201): every actuator's window; rows past a robot's actuator count are padding."""
+    b, cells, _ = blocks.shape
+    rows, cols = layout.shape
+    pad = torch.zeros((b, rows + 2 * WINDOW_RADIUS, cols + 2 * WINDOW_RADIUS, CELL_FEATURES),
+                      dtype=blocks.dtype, device=blocks.device)
+    pad[..., EMPTY] = 1.0  # out of the box reads like an empty cell
+    pad[:, WINDOW_RADIUS:WINDOW_RADIUS + rows, WINDOW_RADIUS:WINDOW_RADIUS + cols] = blocks.view(b, rows, cols, -1)
+    flat = pad.view(b, -1, CELL_FEATURES)
+    windows = layout.window_index[layout.actuator_cells]  # (B, cells, 25)
+    gathered = torch.gather(flat, 1, windows.reshape(b, -1, 1).expand(-1, -1, CELL_FEATURES))
+    gathered = gathered.view(b, cells, WINDOW * WINDOW * CELL_FEATURES)
+    return torch.cat([gathered, time.unsqueeze(1).expand(-1, cells, -1)], dim=-1)
