@@ -6,9 +6,9 @@ Both are Linear(201 -> 32) -> ReLU -> Linear(32 -> k) -> sigmoid (method spec §
 Target length ratio = 0.6 + sigmoid(z), in (0.6, 1.6).
 
 Genomes are flat vectors in PyTorch's `parameters_to_vector` order: W1 (32 x 201, [out, in]), b1,
-W2 (k x 32), b2. A population is a (B, n_params) tensor, one genome per robot. The forward pass is
-a batched matmul whose per-robot operands have fixed shapes (rows padded to the box's cell count),
-so a robot's actions do not depend on the batch it is evaluated in (see MIN_BLAS_DIM).
+W2 (k x 32), b2. A population is a (B, n_params) tensor, one genome per robot, and `Policy` runs
+all of it in one batched matmul per layer; modular rows are padded to the box's cell count and
+degenerate matrix dimensions to 8, so a robot's actions do not depend on the batch it is in.
 """
 
 from __future__ import annotations
