@@ -90,3 +90,29 @@ def run_evogym(python: str, n_bodies: int, steps: int) -> float:
         raise VoxtaiError(f"--vs-evogym: EvoGym run failed ({last}); does {python} have evogym==2.0.0?")
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     return result["robot_steps"] / result["seconds"]
+
+
+@dataclass
+class EpisodeBenchResult:
+    batch: int
+    controller: str
+    robot_steps_per_s: float
+    seconds: float
+    bridge_share: float  # observations + controller inference, of the episode's wall time
+
+
+def run_episodes_bench(batch: int, controller: str, precision: str, arch: str,
+                       steps: int = 500) -> EpisodeBenchResult:
+    """Full episodes with a controller in the loop on random initial bodies and fresh genomes,
+    i.e. one generation of batch/17 repetitions."""
+    from voxtai.controllers import Architecture, init_genomes
+    from voxtai.episodes import EpisodeConfig, Individual, evaluate
+
+    rng = np.random.default_rng(1)
+    genomes = init_genomes(Architecture(controller), batch, torch.Generator().manual_seed(1))
+    population = [Individual([random_body(rng)], genomes[i], f"robot {i}") for i in range(batch)]
+    config = EpisodeConfig(controller=controller, steps=steps, arch=arch, precision=precision)
+    result = evaluate(population, config)
+    executed = float(result.steps.sum())
+    return EpisodeBenchResult(batch, controller, executed / result.seconds, result.seconds,
+                              result.bridge_seconds / result.seconds)

@@ -83,6 +83,9 @@ def bench(
                                             help="a Python with evogym==2.0.0, run on the same bodies"),
     evogym_bodies: int = typer.Option(8, "--evogym-bodies", help="bodies EvoGym runs (same mix)"),
     evogym_steps: int = typer.Option(200, "--evogym-steps", help="EvoGym steps per body"),
+    episodes: bool = typer.Option(False, "--episodes",
+                                  help="full 500-step episodes with controllers (default batch 17 170 1700)"),
+    controller: List[str] = typer.Option(["modular", "global"], "--controller", help="with --episodes"),
 ):
     """Robot-steps/s (1 step = 30 substeps) on a mix of paper and random bodies."""
     from voxtai.backend import use_backend
@@ -92,6 +95,9 @@ def bench(
         raise VoxtaiError("--batch and --steps must be positive")
     for p in precision:
         use_backend(arch, p)  # validates names and the device before any long run
+    if episodes:
+        given = [b for b in batch] if batch != [64, 256, 1024, 4096] else [17, 170, 1700]
+        return _bench_episodes(given, controller, precision, arch)
     evogym_rate = None
     if vs_evogym:
         with console.status(f"EvoGym: {evogym_bodies} bodies x {evogym_steps} steps"):
@@ -109,6 +115,61 @@ def bench(
                 table.add_row(str(b), p, f"{r.robot_steps_per_s:,.0f}", ratio, f"{r.first_call_s:.2f}",
                               f"{r.peak_memory_mb:,.0f}")
                 progress.advance(task)
+    console.print(table)
+
+
+def _bench_episodes(batches: List[int], controllers: List[str], precisions: List[str], arch: str):
+    from voxtai.bench import run_episodes_bench
+
+    table = Table(title=f"voxtai bench --episodes ({arch}; 500 steps, controller every 4th)")
+    for col in ("batch", "controller", "precision", "robot-steps/s", "episode s", "bridge share"):
+        table.add_column(col, justify="right")
+    with Progress(console=console, transient=True) as progress:
+        task = progress.add_task("episodes", total=len(batches) * len(controllers) * len(precisions))
+        for p in precisions:
+            for c in controllers:
+                for b in batches:
+                    r = run_episodes_bench(b, c, p, arch)
+                    table.add_row(str(b), c, p, f"{r.robot_steps_per_s:,.0f}", f"{r.seconds:.1f}",
+                                  f"{100 * r.bridge_share:.1f} %")
+                    progress.advance(task)
+    console.print(table)
+
+
+@app.command()
+@one_line_errors
+def evaluate(
+    body: List[str] = typer.Option(..., "--body", help="biped|worm|triped|block, a body string or file; repeat for joint"),
+    controller: str = typer.Option(..., "--controller", help="modular or global"),
+    genome: Optional[Path] = typer.Option(None, "--genome", help=".npy vector or .npz with 'genome'"),
+    seed: int = typer.Option(0, "--seed", help="seed of a fresh controller when no genome is given"),
+    fitness: str = typer.Option("paper", "--fitness", help="paper (Eq. 1) or code (Walker-v0 return)"),
+    steps: int = typer.Option(500, "--steps"),
+    precision: str = PrecisionOpt,
+    arch: str = ArchOpt,
+):
+    """Evaluate one controller on one or more bodies (fitness = min over bodies)."""
+    import torch
+
+    from voxtai.body import load_body
+    from voxtai.controllers import Architecture, init_genomes
+    from voxtai.episodes import EpisodeConfig, Individual, evaluate as run_evaluate
+    from voxtai.genomes import load_genome
+
+    config = EpisodeConfig(controller=controller, steps=steps, fitness=fitness, arch=arch, precision=precision)
+    bodies = [load_body(b) for b in body]
+    network = Architecture(controller)
+    if genome is not None:
+        vector = load_genome(genome, network)
+    else:
+        vector = init_genomes(network, 1, torch.Generator().manual_seed(seed))[0]
+    result = run_evaluate([Individual(bodies, vector, "controller")], config)
+    table = Table(title=f"{controller} controller, fitness ({fitness}) = {result.fitness[0]:.4f}")
+    for col in ("body", "fitness", "distance (voxels)", "steps", "ended by"):
+        table.add_column(col)
+    for k, name in enumerate(body):
+        table.add_row(name, f"{result.body_fitness[0, k]:.4f}", f"{result.distance[0, k] / 0.1:.3f}",
+                      str(result.steps[0, k]), str(result.reason[0, k]))
     console.print(table)
 
 

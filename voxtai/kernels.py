@@ -480,3 +480,14 @@ def advance(n_steps: ti.i32, max_points: ti.template(), max_edges: ti.template()
                             status[b, GOAL] = 1
                     metrics[b, LAST_REWARD] = reward
                     metrics[b, REWARD_SUM] += reward
+
+
+@ti.kernel
+def measure_start(pos: arr, n_points: arr, metrics: arr):
+    """COM x at reset, summed in the same order as every later step's COM."""
+    for b in range(pos.shape[0]):
+        total = 0.0
+        for i in range(n_points[b]):
+            total += pos[b, i, 0]
+        metrics[b, COM_X] = total / n_points[b]
+        metrics[b, COM_X0] = total / n_points[b]

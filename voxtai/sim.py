@@ -59,9 +59,6 @@ class BatchSim:
         self._local_sizes = local_array_sizes(rows, cols)
         self.status = zeros(b, 4, dtype=torch.int32)
         self.metrics = zeros(b, 4)
-        self._point_mask = (
-            torch.arange(shape_p[1], device=dev)[None, :] < self.topology.n_points[:, None]
-        )
         self.reset()
 
     @property
@@ -77,13 +74,7 @@ class BatchSim:
         self.vel_true.zero_()
         self.status.zero_()
         self.metrics.zero_()
-        com = self._com_x_now()
-        self.metrics[:, kernels.COM_X] = com
-        self.metrics[:, kernels.COM_X0] = com
-
-    def _com_x_now(self) -> torch.Tensor:
-        x = torch.where(self._point_mask, self.pos[..., 0], torch.zeros_like(self.pos[..., 0]))
-        return x.sum(dim=1) / self.topology.n_points.to(x.dtype)
+        kernels.measure_start(self.pos, self.topology.n_points, self.metrics)
 
     def check_actions(self, actions) -> torch.Tensor:
         """Actions as a (B, max_actuators) tensor on the device; a list of per-robot arrays is padded."""
@@ -167,16 +158,23 @@ class BatchSim:
         idx = self.topology.vox_points.long().reshape(b, n_v * 4, 1).expand(-1, -1, 2)
         return torch.gather(field, 1, idx).reshape(b, n_v, 4, 2)
 
+    # Sums below are written out term by term: a torch reduction may pick its summation order by
+    # the tensor's shape, and a robot's observation must not depend on the batch it is in.
     def voxel_volume(self) -> torch.Tensor:
         """(B, NV) shoelace area of each voxel's corner polygon (rest: 0.01); padding is 0."""
         c = self.voxel_corners(self.pos)
         x, y = c[..., 0], c[..., 1]
-        area = 0.5 * torch.abs((x * torch.roll(y, -1, dims=2) - torch.roll(x, -1, dims=2) * y).sum(dim=2))
-        return area * self.voxel_mask()
+        twice = x[..., 0] * y[..., 1] - x[..., 1] * y[..., 0]
+        for j in (1, 2, 3):
+            k = (j + 1) % 4
+            twice = twice + (x[..., j] * y[..., k] - x[..., k] * y[..., j])
+        return 0.5 * torch.abs(twice) * self.voxel_mask()
 
     def voxel_velocity(self) -> torch.Tensor:
         """(B, NV, 2) mean RK4 velocity of each voxel's four corners; padding is 0."""
-        return self.voxel_corners(self.vel).mean(dim=2) * self.voxel_mask()[..., None]
+        c = self.voxel_corners(self.vel)
+        total = ((c[:, :, 0] + c[:, :, 1]) + c[:, :, 2]) + c[:, :, 3]
+        return total / 4 * self.voxel_mask()[..., None]
 
     def voxel_mask(self) -> torch.Tensor:
         n_v = self.topology.vox_points.shape[1]

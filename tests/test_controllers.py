@@ -1,0 +1,88 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from voxtai.controllers import Architecture, Policy, init_genomes, to_module
+from voxtai.errors import VoxtaiError
+
+
+@pytest.mark.parametrize("kind, count", [("modular", 6497), ("global", 7289)])
+def test_parameter_counts(kind, count):
+    arch = Architecture(kind)
+    assert arch.n_params == count
+    assert sum(p.numel() for p in to_module(arch, torch.zeros(count, dtype=torch.float64)).parameters()) == count
+
+
+@pytest.mark.parametrize("kind", ["modular", "global"])
+def test_genome_round_trip_through_torch_modules(kind):
+    arch = Architecture(kind)
+    genome = init_genomes(arch, 1, torch.Generator().manual_seed(5))[0]
+    net = to_module(arch, genome)
+    back = torch.nn.utils.parameters_to_vector(net.parameters())
+    assert torch.equal(back, genome)
+    # layer views are W1 [out, in], b1, W2, b2 in that order
+    w1, b1, w2, b2 = arch.layers(genome.unsqueeze(0))
+    assert torch.equal(w1[0], net[0].weight) and torch.equal(b2[0], net[2].bias)
+
+
+@pytest.mark.parametrize("kind", ["modular", "global"])
+def test_policy_equals_torch_module(kind):
+    arch = Architecture(kind)
+    genomes = init_genomes(arch, 3, torch.Generator().manual_seed(2))
+    rows = 25 if kind == "modular" else 1
+    x = torch.rand(3, rows, 201, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    out = Policy.of(arch, genomes)(x)
+    for i in range(3):
+        assert torch.allclose(out[i], to_module(arch, genomes[i])(x[i]), rtol=0, atol=1e-15)
+
+
+def test_default_init_bounds_and_seeding():
+    arch = Architecture("global")
+    g = init_genomes(arch, 200, torch.Generator().manual_seed(0))
+    w1, b1, w2, b2 = arch.layers(g)
+    for tensor, fan_in in ((w1, 201), (b1, 201), (w2, 32), (b2, 32)):
+        bound = 1 / math.sqrt(fan_in)
+        assert tensor.abs().max() <= bound
+        assert tensor.abs().max() > 0.99 * bound  # the whole range is used
+        assert abs(float(tensor.mean())) < 0.05 * bound
+    again = init_genomes(arch, 200, torch.Generator().manual_seed(0))
+    assert torch.equal(g, again)
+    assert not torch.equal(g, init_genomes(arch, 200, torch.Generator().manual_seed(1)))
+    assert g.dtype == torch.float64
+
+
+def test_zero_weights_give_ratio_1_1():
+    arch = Architecture("modular")
+    policy = Policy.of(arch, torch.zeros(2, arch.n_params, dtype=torch.float64))
+    act = policy.actions(torch.rand(2, 25, 201, dtype=torch.float64), torch.zeros(2, 25, dtype=torch.long), 7)
+    assert torch.equal(act, torch.full((2, 7), 1.1, dtype=torch.float64))
+
+
+def test_global_outputs_at_non_actuator_cells_are_dropped():
+    arch = Architecture("global")
+    genome = torch.zeros(1, arch.n_params, dtype=torch.float64)
+    genome[0, -25:] = torch.arange(25, dtype=torch.float64)  # b2: output z = cell index
+    cells = torch.tensor([[3, 7, 24] + [0] * 22])
+    act = Policy.of(arch, genome).actions(torch.zeros(1, 201, dtype=torch.float64), cells, 3)
+    assert torch.allclose(act[0], 0.6 + torch.sigmoid(torch.tensor([3.0, 7.0, 24.0], dtype=torch.float64)))
+
+
+def test_bad_genomes_are_named():
+    arch = Architecture("modular")
+    with pytest.raises(VoxtaiError, match="6497 parameters"):
+        arch.check(torch.zeros(7289), "g.npy")
+    with pytest.raises(VoxtaiError, match="NaN"):
+        arch.check(torch.full((6497,), float("nan")), "g.npy")
+    with pytest.raises(VoxtaiError, match="unknown controller"):
+        Architecture("hybrid")
+
+
+def test_policy_is_batch_invariant_bit_for_bit():
+    arch = Architecture("modular")
+    genomes = init_genomes(arch, 300, torch.Generator().manual_seed(4))
+    x = torch.rand(300, 25, 201, dtype=torch.float64, generator=torch.Generator().manual_seed(5))
+    full = Policy.of(arch, genomes)(x)
+    for i in np.random.default_rng(0).choice(300, 20, replace=False):
+        assert torch.equal(Policy.of(arch, genomes[i:i + 1])(x[i:i + 1])[0], full[i])
