@@ -9,7 +9,7 @@ from typing import List, Optional
 
 import typer
 from rich.console import Console
-from rich.progress import Progress
+from rich.progress import Progress, TextColumn
 from rich.table import Table
 
 from voxtai.errors import VoxtaiError
@@ -171,6 +171,88 @@ def evaluate(
         table.add_row(name, f"{result.body_fitness[0, k]:.4f}", f"{result.distance[0, k] / 0.1:.3f}",
                       str(result.steps[0, k]), str(result.reason[0, k]))
     console.print(table)
+
+
+def _study(experiment: str, default_name: str, config_file: Optional[Path], out: Optional[Path],
+           resume: bool, overrides: dict) -> None:
+    """Create (or resume) a run directory and evolve it with a progress bar."""
+    from dataclasses import asdict
+
+    from voxtai.config import RunConfig, load_config
+    from voxtai.runner import Run
+
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if resume:
+        if out is None:
+            raise VoxtaiError("--resume needs --out DIR, the run to continue")
+        run = Run.open(out)
+        changed = [k for k, v in overrides.items() if asdict(run.config).get(k) != v]
+        if changed or config_file:
+            raise VoxtaiError(f"{out}: a resumed run keeps its stored config.toml; drop "
+                              f"{', '.join('--' + k.replace('_', '-') for k in changed) or '--config'}")
+        if run.finished:
+            console.print(f"{out}: this run has already finished; nothing to do")
+            return
+    else:
+        base = load_config(config_file) if config_file else RunConfig(experiment=experiment, **(
+            {"bodies": overrides["bodies"]} if "bodies" in overrides else {}))
+        if base.experiment != experiment:
+            raise VoxtaiError(f"{config_file}: experiment = {base.experiment!r}, but this command runs {experiment!r}")
+        config = base.replace(**overrides)
+        out = out or Path("results") / f"{default_name}-{config.controller}"
+        run = Run.create(out, config)
+    cfg = run.config
+    total = cfg.total_generations
+    with Progress(*Progress.get_default_columns(), TextColumn("{task.fields[info]}"), console=console) as bar:
+        task = bar.add_task(f"{cfg.experiment} {cfg.controller} x{cfg.reps}", total=total + 1, info="")
+
+        def report(p):
+            bar.update(task, completed=p["generation"] + 1,
+                       info=f"gen {p['generation']}/{total}  best mean {p['best_mean']:.3f} "
+                            f"max {p['best_max']:.3f}  {p['robot_steps_per_s']:,.0f} robot-steps/s")
+
+        run.run(report)
+    console.print(f"finished: {out}/ (fitness.csv, genealogy.csv, genomes/, final/)")
+
+
+_CONFIG = typer.Option(None, "--config", help="TOML file (configs/*.toml); options override it")
+_OUT = typer.Option(None, "--out", help="run directory (default results/<experiment>-<controller>)")
+_RESUME = typer.Option(False, "--resume", help="continue the run in --out from its last checkpoint")
+
+
+@app.command()
+@one_line_errors
+def coopt(
+    controller: Optional[str] = typer.Option(None, "--controller", help="modular or global"),
+    reps: Optional[int] = typer.Option(None, "--reps"),
+    generations: Optional[int] = typer.Option(None, "--generations"),
+    seed: Optional[int] = typer.Option(None, "--seed", help="repetition k uses seed + k"),
+    config: Optional[Path] = _CONFIG,
+    out: Optional[Path] = _OUT,
+    resume: bool = _RESUME,
+):
+    """Co-optimise body and controller (paper 4.1); all repetitions in one batch."""
+    _study("coopt", "coopt", config, out, resume,
+           dict(controller=controller, reps=reps, generations=generations, seed=seed))
+
+
+@app.command()
+@one_line_errors
+def fixed(
+    body: Optional[List[str]] = typer.Option(None, "--body", help="fixed body; repeat for joint training"),
+    controller: Optional[str] = typer.Option(None, "--controller", help="modular or global"),
+    reps: Optional[int] = typer.Option(None, "--reps"),
+    generations: Optional[int] = typer.Option(None, "--generations"),
+    seed: Optional[int] = typer.Option(None, "--seed", help="repetition k uses seed + k"),
+    config: Optional[Path] = _CONFIG,
+    out: Optional[Path] = _OUT,
+    resume: bool = _RESUME,
+):
+    """Evolve controllers on fixed bodies (paper 4.2); several --body = joint min-fitness (4.3)."""
+    name = "fixed-" + "-".join(body) if body and all(b.isalpha() for b in body) else "fixed"
+    _study("fixed", name, config, out, resume,
+           dict(bodies=list(body) if body else None, controller=controller, reps=reps,
+                generations=generations, seed=seed))
 
 
 def main():

@@ -7,6 +7,7 @@ Random bodies are grown from the empty grid by the same operator, so they are sm
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from voxtai.body import ACTUATORS, EMPTY, N_MATERIALS, is_connected
 
@@ -60,3 +61,13 @@ def mutate_body(body: np.ndarray, rng: np.random.Generator, variant: str = "code
 def random_body(rng: np.random.Generator, shape: tuple[int, int] = (5, 5)) -> np.ndarray:
     """A new random body: the mutation operator applied to the empty grid (§5.2)."""
     return mutate_body(np.full(shape, EMPTY, dtype=np.int64), rng)
+
+
+CONTROLLER_SIGMA = 0.1
+
+
+def mutate_controllers(genomes: torch.Tensor, generator: torch.Generator,
+                       sigma: float = CONTROLLER_SIGMA) -> torch.Tensor:
+    """theta + N(0, sigma^2) on every parameter (§5.4); one row per child."""
+    noise = torch.randn(genomes.shape, generator=generator, dtype=torch.float64)
+    return genomes + (noise * sigma).to(genomes.dtype)

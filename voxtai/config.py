@@ -1,0 +1,152 @@
+"""Typed run configuration: TOML files, command-line overrides, one-line errors naming the key."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from voxtai.body import NAMED_BODIES
+from voxtai.controllers import KINDS
+from voxtai.episodes import FITNESS_KINDS
+from voxtai.errors import VoxtaiError
+from voxtai.mutation import VARIANTS
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+EXPERIMENTS = ("coopt", "fixed")
+
+
+@dataclass
+class RunConfig:
+    """One evolution study of one controller kind; every repetition runs in the same batch."""
+
+    experiment: str = "coopt"  # coopt: bodies evolve (paper 4.1); fixed: controller only (4.2, 4.3)
+    controller: str = "modular"
+    bodies: list[str] = field(default_factory=list)  # fixed runs: one = 4.2, several = joint (4.3)
+    reps: int = 1
+    generations: int = 100
+    seed: int = 1  # repetition k (0-based) uses seed + k, so the paper's seeds 1..R by default
+    population: int = 16
+    newcomers: int = 1
+    mc_ratio: float = 0.5  # share of offspring made by body mutation (co-optimisation only)
+    controller_sigma: float = 0.1
+    body_mutation: str = "code"  # code: failed sweeps accumulate; reject: restart from the parent
+    fitness: str = "paper"  # paper: Eq. (1); code: the plain Walker-v0 return
+    int_volume_bug: bool = False  # the code's integer volume array on fixed bodies
+    code_generations: bool = False  # the code's range(1, G): G - 1 generations
+    episode_steps: int = 500
+    save_every: int = 50  # best genome of each repetition every this many generations, and the last
+    checkpoint_every: int = 50
+    arch: str = "cpu"
+    precision: str = "f64"
+
+    @property
+    def total_generations(self) -> int:
+        return self.generations - 1 if self.code_generations else self.generations
+
+    def validate(self) -> "RunConfig":
+        def bad(key, why):
+            raise VoxtaiError(f"config: {key} = {getattr(self, key)!r}: {why}")
+
+        if self.experiment not in EXPERIMENTS:
+            bad("experiment", f"choose one of {', '.join(EXPERIMENTS)}")
+        if self.controller not in KINDS:
+            bad("controller", "choose modular or global")
+        if self.experiment == "fixed" and not self.bodies:
+            bad("bodies", "a fixed-morphology run needs at least one body")
+        if self.experiment == "coopt" and self.bodies:
+            bad("bodies", "co-optimisation grows its own bodies; use experiment = 'fixed'")
+        for b in self.bodies:
+            if b not in NAMED_BODIES:
+                from voxtai.body import load_body
+
+                load_body(b)  # a body string or file; raises with its own message
+        for key in ("reps", "generations", "population", "episode_steps", "save_every", "checkpoint_every"):
+            if getattr(self, key) < 1:
+                bad(key, "must be at least 1")
+        if self.newcomers < 0:
+            bad("newcomers", "must be 0 or more")
+        if self.seed < 0:
+            bad("seed", "must be 0 or more")
+        if not 0.0 <= self.mc_ratio <= 1.0:
+            bad("mc_ratio", "must be between 0 and 1")
+        if self.controller_sigma < 0:
+            bad("controller_sigma", "must be 0 or more")
+        if self.body_mutation not in VARIANTS:
+            bad("body_mutation", f"choose one of {', '.join(VARIANTS)}")
+        if self.fitness not in FITNESS_KINDS:
+            bad("fitness", "choose paper or code")
+        if self.arch not in ("cpu", "cuda"):
+            bad("arch", "choose cpu or cuda")
+        if self.precision not in ("f64", "f32"):
+            bad("precision", "choose f64 or f32")
+        if self.total_generations < 1:
+            bad("generations", "code_generations leaves no generation to run")
+        return self
+
+    def replace(self, **changes: Any) -> "RunConfig":
+        """A copy with `changes` applied (None values are ignored), type-checked."""
+        data = dataclasses.asdict(self)
+        data.update({k: v for k, v in changes.items() if v is not None})
+        return from_dict(data, "override")
+
+
+def _check_type(key: str, value: Any, default: Any, source: str) -> Any:
+    expected = type(default)
+    if expected is bool:
+        ok = isinstance(value, bool)
+    elif expected is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif expected is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        value = float(value) if ok else value
+    elif expected is list:
+        ok = isinstance(value, list) and all(isinstance(v, str) for v in value)
+    else:
+        ok = isinstance(value, expected)
+    if not ok:
+        raise VoxtaiError(f"{source}: {key} = {value!r}: expected {expected.__name__}")
+    return value
+
+
+def from_dict(data: dict[str, Any], source: str = "config") -> RunConfig:
+    defaults = RunConfig()
+    known = {f.name for f in fields(RunConfig)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise VoxtaiError(f"{source}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    values = {k: _check_type(k, v, getattr(defaults, k), source) for k, v in data.items()}
+    return RunConfig(**values).validate()
+
+
+def load_config(path: Path) -> RunConfig:
+    path = Path(path)
+    if not path.exists():
+        raise VoxtaiError(f"{path}: no such config file")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise VoxtaiError(f"{path}: not valid TOML ({exc})") from None
+    return from_dict(data, str(path))
+
+
+def to_toml(config: RunConfig) -> str:
+    lines = []
+    for f in fields(RunConfig):
+        v = getattr(config, f.name)
+        if isinstance(v, bool):
+            text = "true" if v else "false"
+        elif isinstance(v, str):
+            text = f'"{v}"'
+        elif isinstance(v, list):
+            text = "[" + ", ".join(f'"{x}"' for x in v) + "]"
+        else:
+            text = repr(v)
+        lines.append(f"{f.name} = {text}")
+    return "\n".join(lines) + "\n"

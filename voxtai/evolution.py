@@ -1,0 +1,141 @@
+"""(mu + lambda) age-fitness evolution of body and controller, every repetition in one batch.
+
+Per generation and repetition (method spec §5-§6): each of the 16 parents makes one child (body
+mutation with probability mc_ratio when bodies evolve, else controller mutation), one random
+newcomer joins, the 17 new individuals of *every* repetition are evaluated in one simulator batch,
+and each repetition selects its 16 survivors from 33. Every repetition owns its RNG streams
+(numpy for bodies and selection, torch for controllers), seeded from seed + k, so repetition k
+gives the same result alone or beside 99 others.
+
+The loop is ask/tell: `ask` makes a repetition's newcomers, `tell` hands their fitness back.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from voxtai.body import load_body
+from voxtai.config import RunConfig
+from voxtai.controllers import Architecture, init_genomes
+from voxtai.episodes import EpisodeConfig, Evaluation, Individual, evaluate
+from voxtai.mutation import mutate_body, mutate_controllers, random_body
+from voxtai.selection import select
+
+RANDOM, BODY, CONTROLLER = "random", "body", "controller"
+
+
+@dataclass
+class Member:
+    id: int
+    parent: int  # -1 for a random individual
+    kind: str  # RANDOM, BODY or CONTROLLER: how it was made
+    body: np.ndarray | None  # None in fixed-morphology runs (the run's bodies are used)
+    genome: torch.Tensor
+    born: int  # generation
+    parent_fitness: float = float("nan")
+    fitness: float = float("nan")
+    body_fitness: tuple[float, ...] = ()
+    age: int = 0
+
+
+@dataclass
+class Repetition:
+    index: int
+    seed: int
+    rng: np.random.Generator
+    torch_rng: torch.Generator
+    next_id: int = 0
+    members: list[Member] = field(default_factory=list)
+
+    @classmethod
+    def start(cls, index: int, seed: int) -> "Repetition":
+        return cls(index, seed, np.random.default_rng(seed), torch.Generator().manual_seed(seed))
+
+    def new_id(self) -> int:
+        self.next_id += 1
+        return self.next_id - 1
+
+    def state(self) -> dict:
+        return {"index": self.index, "seed": self.seed, "rng": self.rng.bit_generator.state,
+                "torch_rng": self.torch_rng.get_state(), "next_id": self.next_id, "members": self.members}
+
+    @classmethod
+    def from_state(cls, state: dict) -> "Repetition":
+        rep = cls.start(state["index"], state["seed"])
+        rep.rng.bit_generator.state = state["rng"]
+        rep.torch_rng.set_state(state["torch_rng"])
+        rep.next_id = state["next_id"]
+        rep.members = state["members"]
+        return rep
+
+
+class Evolution:
+    """The study's algorithm, independent of files (see `runner.py` for those)."""
+
+    def __init__(self, config: RunConfig):
+        self.config = config
+        self.arch = Architecture(config.controller)
+        self.fixed_bodies = [load_body(b) for b in config.bodies]
+        self.episode = EpisodeConfig(controller=config.controller, steps=config.episode_steps,
+                                     fitness=config.fitness, volume_bug=config.int_volume_bug,
+                                     arch=config.arch, precision=config.precision)
+
+    @property
+    def evolves_bodies(self) -> bool:
+        return self.config.experiment == "coopt"
+
+    # ---- ask ----
+    def _newcomer(self, rep: Repetition, generation: int) -> Member:
+        body = random_body(rep.rng) if self.evolves_bodies else None
+        genome = init_genomes(self.arch, 1, rep.torch_rng)[0]
+        return Member(rep.new_id(), -1, RANDOM, body, genome, generation)
+
+    def initial(self, rep: Repetition) -> list[Member]:
+        return [self._newcomer(rep, 0) for _ in range(self.config.population)]
+
+    def ask(self, rep: Repetition, generation: int) -> list[Member]:
+        """One child per parent, in the population's order, then the newcomers."""
+        children = []
+        brain_parents = []
+        for parent in rep.members:
+            u = int(rep.rng.integers(100))
+            if self.evolves_bodies and u < round(100 * self.config.mc_ratio):
+                body = mutate_body(parent.body, rep.rng, self.config.body_mutation)
+                children.append(Member(rep.new_id(), parent.id, BODY, body, parent.genome, generation,
+                                       parent.fitness))
+            else:
+                children.append(Member(rep.new_id(), parent.id, CONTROLLER, parent.body, parent.genome,
+                                       generation, parent.fitness))
+                brain_parents.append(len(children) - 1)
+        if brain_parents:
+            stacked = torch.stack([children[i].genome for i in brain_parents])
+            mutated = mutate_controllers(stacked, rep.torch_rng, self.config.controller_sigma)
+            for row, i in enumerate(brain_parents):
+                children[i].genome = mutated[row]
+        return children + [self._newcomer(rep, generation) for _ in range(self.config.newcomers)]
+
+    # ---- evaluate (all repetitions at once) ----
+    def evaluate(self, batches: list[list[Member]]) -> Evaluation:
+        flat = [m for batch in batches for m in batch]
+        individuals = [Individual([m.body] if self.evolves_bodies else self.fixed_bodies, m.genome,
+                                  f"individual {m.id}") for m in flat]
+        result = evaluate(individuals, self.episode)
+        for m, f, bf in zip(flat, result.fitness, result.body_fitness):
+            m.fitness = float(f)
+            m.body_fitness = tuple(float(x) for x in bf if not np.isnan(x))
+        return result
+
+    # ---- tell ----
+    def tell(self, rep: Repetition, newcomers: list[Member]) -> list[bool]:
+        """Select the survivors; returns, per newcomer, whether it survived."""
+        pool = rep.members + newcomers
+        keep = select(np.array([m.fitness for m in pool]), np.array([m.age for m in pool]),
+                      self.config.population, rep.rng)
+        rep.members = [pool[i] for i in keep]
+        for m in rep.members:
+            m.age += 1
+        survivors = {id(m) for m in rep.members}
+        return [id(m) in survivors for m in newcomers]
