@@ -33,7 +33,7 @@ def test_policy_equals_torch_module(kind):
     genomes = init_genomes(arch, 3, torch.Generator().manual_seed(2))
     rows = 25 if kind == "modular" else 1
     x = torch.rand(3, rows, 201, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
-    out = Policy.of(arch, genomes)(x)
+    out = Policy.of(arch, genomes)(torch.nn.functional.pad(x, (0, 7)))  # rows are stored 208 wide
     for i in range(3):
         assert torch.allclose(out[i], to_module(arch, genomes[i])(x[i]), rtol=0, atol=1e-15)
 
@@ -56,7 +56,7 @@ def test_default_init_bounds_and_seeding():
 def test_zero_weights_give_ratio_1_1():
     arch = Architecture("modular")
     policy = Policy.of(arch, torch.zeros(2, arch.n_params, dtype=torch.float64))
-    act = policy.actions(torch.rand(2, 25, 201, dtype=torch.float64), torch.zeros(2, 25, dtype=torch.long), 7)
+    act = policy.actions(torch.rand(2, 25, 208, dtype=torch.float64), torch.zeros(2, 25, dtype=torch.long), 7)
     assert torch.equal(act, torch.full((2, 7), 1.1, dtype=torch.float64))
 
 
@@ -65,7 +65,7 @@ def test_global_outputs_at_non_actuator_cells_are_dropped():
     genome = torch.zeros(1, arch.n_params, dtype=torch.float64)
     genome[0, -25:] = torch.arange(25, dtype=torch.float64)  # b2: output z = cell index
     cells = torch.tensor([[3, 7, 24] + [0] * 22])
-    act = Policy.of(arch, genome).actions(torch.zeros(1, 201, dtype=torch.float64), cells, 3)
+    act = Policy.of(arch, genome).actions(torch.zeros(1, 208, dtype=torch.float64), cells, 3)
     assert torch.allclose(act[0], 0.6 + torch.sigmoid(torch.tensor([3.0, 7.0, 24.0], dtype=torch.float64)))
 
 
@@ -82,7 +82,7 @@ def test_bad_genomes_are_named():
 def test_policy_is_batch_invariant_bit_for_bit():
     arch = Architecture("modular")
     genomes = init_genomes(arch, 300, torch.Generator().manual_seed(4))
-    x = torch.rand(300, 25, 201, dtype=torch.float64, generator=torch.Generator().manual_seed(5))
+    x = torch.rand(300, 25, 208, dtype=torch.float64, generator=torch.Generator().manual_seed(5))
     full = Policy.of(arch, genomes)(x)
     for i in np.random.default_rng(0).choice(300, 20, replace=False):
         assert torch.equal(Policy.of(arch, genomes[i:i + 1])(x[i:i + 1])[0], full[i])

@@ -12,7 +12,9 @@ def _observe(bodies):
     layout = CellLayout.of(sim)
     blocks = cell_features(sim, layout)
     t = time_input(sim)
-    return sim, layout, blocks, global_observation(blocks, t), modular_observation(blocks, t, layout)
+    glob, mod = global_observation(blocks, t, layout), modular_observation(blocks, t, layout)
+    assert torch.all(glob[:, 201:] == 0) and torch.all(mod[..., 201:] == 0)  # alignment padding
+    return sim, layout, blocks, glob[:, :201], mod[..., :201]
 
 
 def test_biped_rest_state_observation():

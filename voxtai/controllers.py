@@ -19,9 +19,9 @@ from dataclasses import dataclass
 import torch
 
 from voxtai.errors import VoxtaiError
+from voxtai.observations import INPUTS, ROW_WIDTH
 
 HIDDEN = 32
-INPUTS = 201
 KINDS = ("modular", "global")
 ACTION_OFFSET = 0.6
 
@@ -102,7 +102,7 @@ class Policy:
     """A population's weights, laid out once per episode for the batched forward pass."""
 
     arch: Architecture
-    w1t: torch.Tensor  # (B, 201, 32)
+    w1t: torch.Tensor  # (B, 208, 32): rows past the 201 inputs are zero (observations.ROW_WIDTH)
     b1: torch.Tensor  # (B, 1, 32)
     w2t: torch.Tensor  # (B, 32, max(outputs, 8)), zero columns past the outputs
     b2: torch.Tensor  # (B, 1, max(outputs, 8))
@@ -110,13 +110,14 @@ class Policy:
     @classmethod
     def of(cls, arch: Architecture, genomes: torch.Tensor) -> "Policy":
         w1, b1, w2, b2 = arch.layers(genomes)
+        w1t = torch.nn.functional.pad(w1.transpose(1, 2), (0, 0, 0, ROW_WIDTH - arch.inputs)).contiguous()
         pad = max(arch.outputs, MIN_BLAS_DIM) - arch.outputs
         w2t = torch.nn.functional.pad(w2.transpose(1, 2), (0, pad)).contiguous()
         b2 = torch.nn.functional.pad(b2, (0, pad)).unsqueeze(1)
-        return cls(arch, w1.transpose(1, 2).contiguous(), b1.unsqueeze(1).contiguous(), w2t, b2)
+        return cls(arch, w1t, b1.unsqueeze(1).contiguous(), w2t, b2)
 
     def __call__(self, inputs: torch.Tensor) -> torch.Tensor:
-        """sigmoid(MLP(inputs)) per robot: (B, rows, 201) -> (B, rows, outputs)."""
+        """sigmoid(MLP(inputs)) per robot: (B, rows, 208) -> (B, rows, outputs)."""
         rows = inputs.shape[1]
         if rows < MIN_BLAS_DIM:
             inputs = torch.nn.functional.pad(inputs, (0, 0, 0, MIN_BLAS_DIM - rows))
@@ -127,7 +128,7 @@ class Policy:
     def actions(self, observation: torch.Tensor, actuator_cells: torch.Tensor, n_actions: int) -> torch.Tensor:
         """(B, n_actions) target ratios, each robot's actuators in reading order (padding ignored).
 
-        observation: modular (B, cells, 201), one row per actuator; global (B, 201).
+        observation: modular (B, cells, 208), one row per actuator; global (B, 208).
         """
         if self.arch.kind == "modular":
             ratio = self(observation)[:, :n_actions, 0]  # row j = actuator j

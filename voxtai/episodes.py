@@ -18,7 +18,8 @@ import torch
 
 from voxtai.controllers import Architecture, Policy
 from voxtai.errors import VoxtaiError
-from voxtai.observations import CellLayout, cell_features, global_observation, modular_observation, time_input
+from voxtai.observations import (ROW_WIDTH, CellLayout, cell_features, global_observation,
+                                 modular_observation, time_input)
 from voxtai.sim import BatchSim
 
 FITNESS_KINDS = ("paper", "code")
@@ -73,6 +74,8 @@ def run_episodes(sim: BatchSim, arch: Architecture, genomes: torch.Tensor, confi
     layout = CellLayout.of(sim)
     policy = Policy.of(arch, genomes.to(device=sim.backend.device, dtype=sim.backend.dtype).contiguous())
     queries = -(-config.steps // config.action_repeat)
+    rows = layout.modular_rows if arch.kind == "modular" else layout.global_rows
+    buffer = torch.empty((*rows.shape[:2], ROW_WIDTH), dtype=sim.backend.dtype, device=sim.backend.device)
     times, bridge = [], 0.0
     for q in range(queries):
         if bool(sim.done.all()):
@@ -81,9 +84,9 @@ def run_episodes(sim: BatchSim, arch: Architecture, genomes: torch.Tensor, confi
         blocks = cell_features(sim, layout, config.volume_bug)
         clock = time_input(sim)
         if arch.kind == "modular":
-            obs = modular_observation(blocks, clock, layout)
+            obs = modular_observation(blocks, clock, layout, buffer)
         else:
-            obs = global_observation(blocks, clock)
+            obs = global_observation(blocks, clock, layout, buffer)
         act = policy.actions(obs, layout.actuator_cells, sim.max_actuators)
         _synchronize(sim)
         bridge += time.perf_counter() - start

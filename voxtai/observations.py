@@ -7,6 +7,9 @@ the step counter mod 25 as a raw integer. Nothing is normalised.
   global:  (B, 8 * cells + 1)       the box's cells in reading order, then time
   modular: (B, cells, 8 * 25 + 1)   one row per actuator (reading order, padded to `cells` rows):
                                     its radius-2 Moore window, top row first, then time
+Rows are stored 8 * 26 = 208 wide: the 201 inputs, then 7 zeros, so that each row is built by one
+gather from a per-robot table of 8-number blocks (padded grid cells, then [time, 0, ..., 0]) and
+rows stay 64-byte aligned for the matmul. Column 200 is time; columns 201-207 are always 0.
 """
 
 from __future__ import annotations
@@ -22,6 +25,9 @@ CELL_FEATURES = N_MATERIALS + 3
 WINDOW_RADIUS = 2
 WINDOW = 2 * WINDOW_RADIUS + 1
 TIME_PERIOD = 25
+ROW_BLOCKS = WINDOW * WINDOW + 1  # 25 cell blocks and the time block
+ROW_WIDTH = ROW_BLOCKS * CELL_FEATURES  # 208
+INPUTS = WINDOW * WINDOW * CELL_FEATURES + 1  # 201
 
 
 @dataclass
@@ -33,7 +39,8 @@ class CellLayout:
     cell_onehot: torch.Tensor  # (B, cells, 5) real
     actuator_cells: torch.Tensor  # (B, cells) long: grid cell of the j-th actuator, padded with 0
     actuator_mask: torch.Tensor  # (B, cells) bool
-    window_index: torch.Tensor  # (cells, 25) long: padded-grid cell of each window slot
+    global_rows: torch.Tensor  # (B, 1, 26) long: table rows of the global observation
+    modular_rows: torch.Tensor  # (B, cells, 26) long: table rows of each actuator's observation
 
     @classmethod
     def of(cls, sim: BatchSim) -> "CellLayout":
@@ -63,12 +70,21 @@ class CellLayout:
             extra = cells - actuator_cells.shape[1]
             actuator_cells = torch.nn.functional.pad(actuator_cells, (0, extra))
             actuator_mask = torch.nn.functional.pad(actuator_mask, (0, extra))
-        # Window slot (dr, dc) of the cell (r, c) in a grid padded by the radius on every side.
-        wide = cols + 2 * WINDOW_RADIUS
+        # Table per robot: the box padded by the window radius (out of box = empty), then time.
+        wide, tall = cols + 2 * WINDOW_RADIUS, rows + 2 * WINDOW_RADIUS
+        time_row = wide * tall
         r, c = torch.meshgrid(torch.arange(rows), torch.arange(cols), indexing="ij")
         dr, dc = torch.meshgrid(torch.arange(WINDOW), torch.arange(WINDOW), indexing="ij")
         window = (r.reshape(-1, 1) + dr.reshape(1, -1)) * wide + (c.reshape(-1, 1) + dc.reshape(1, -1))
-        return cls((rows, cols), cell_voxel[:, :cells], onehot, actuator_cells, actuator_mask, window.to(dev))
+        window = torch.cat([window, torch.full((cells, 1), time_row)], dim=1).to(dev)  # (cells, 26)
+        box = ((r + WINDOW_RADIUS) * wide + (c + WINDOW_RADIUS)).reshape(-1)
+        if cells != WINDOW * WINDOW:
+            raise ValueError(f"the 201-input controllers need a 5x5 box, got {rows}x{cols}")
+        base = (torch.arange(sim.batch_size, device=dev) * (time_row + 1)).view(-1, 1, 1)
+        global_rows = torch.cat([box, torch.tensor([time_row])]).to(dev).view(1, 1, -1) + base
+        modular_rows = window[actuator_cells] + base
+        return cls((rows, cols), cell_voxel[:, :cells], onehot, actuator_cells, actuator_mask,
+                   global_rows, modular_rows)
 
 
 def cell_features(sim: BatchSim, layout: CellLayout, volume_bug: bool = False) -> torch.Tensor:
@@ -89,20 +105,35 @@ def time_input(sim: BatchSim) -> torch.Tensor:
     return (sim.steps % TIME_PERIOD).to(sim.backend.dtype).unsqueeze(-1)
 
 
-def global_observation(blocks: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
-    return torch.cat([blocks.flatten(1), time], dim=1)
-
-
-def modular_observation(blocks: torch.Tensor, time: torch.Tensor, layout: CellLayout) -> torch.Tensor:
-    """(B, cells, 201): every actuator's window; rows past a robot's actuator count are padding."""
-    b, cells, _ = blocks.shape
+def _table(blocks: torch.Tensor, time: torch.Tensor, layout: CellLayout) -> torch.Tensor:
+    """(B * (padded cells + 1), 8): every robot's padded grid of cell blocks, then its time block."""
+    b = blocks.shape[0]
     rows, cols = layout.shape
-    pad = torch.zeros((b, rows + 2 * WINDOW_RADIUS, cols + 2 * WINDOW_RADIUS, CELL_FEATURES),
-                      dtype=blocks.dtype, device=blocks.device)
-    pad[..., EMPTY] = 1.0  # out of the box reads like an empty cell
-    pad[:, WINDOW_RADIUS:WINDOW_RADIUS + rows, WINDOW_RADIUS:WINDOW_RADIUS + cols] = blocks.view(b, rows, cols, -1)
-    flat = pad.view(b, -1, CELL_FEATURES)
-    windows = layout.window_index[layout.actuator_cells]  # (B, cells, 25)
-    gathered = torch.gather(flat, 1, windows.reshape(b, -1, 1).expand(-1, -1, CELL_FEATURES))
-    gathered = gathered.view(b, cells, WINDOW * WINDOW * CELL_FEATURES)
-    return torch.cat([gathered, time.unsqueeze(1).expand(-1, cells, -1)], dim=-1)
+    grid = torch.zeros((b, rows + 2 * WINDOW_RADIUS, cols + 2 * WINDOW_RADIUS, CELL_FEATURES),
+                       dtype=blocks.dtype, device=blocks.device)
+    grid[..., EMPTY] = 1.0  # out of the box reads like an empty cell
+    grid[:, WINDOW_RADIUS:WINDOW_RADIUS + rows, WINDOW_RADIUS:WINDOW_RADIUS + cols] = blocks.view(b, rows, cols, -1)
+    clock = torch.zeros((b, 1, CELL_FEATURES), dtype=blocks.dtype, device=blocks.device)
+    clock[:, 0, 0] = time[:, 0]
+    return torch.cat([grid.view(b, -1, CELL_FEATURES), clock], dim=1).view(-1, CELL_FEATURES)
+
+
+def _rows(table: torch.Tensor, index: torch.Tensor, out: torch.Tensor | None) -> torch.Tensor:
+    """One gather of 8-number blocks; `out` (reused across queries) spares a large allocation."""
+    flat = index.reshape(-1)
+    if out is None:
+        out = torch.empty((flat.numel(), CELL_FEATURES), dtype=table.dtype, device=table.device)
+    torch.index_select(table, 0, flat, out=out.view(-1, CELL_FEATURES))
+    return out.view(*index.shape[:2], ROW_WIDTH)
+
+
+def global_observation(blocks: torch.Tensor, time: torch.Tensor, layout: CellLayout,
+                       out: torch.Tensor | None = None) -> torch.Tensor:
+    """(B, 208): the 201 global inputs, then zeros."""
+    return _rows(_table(blocks, time, layout), layout.global_rows, out)[:, 0]
+
+
+def modular_observation(blocks: torch.Tensor, time: torch.Tensor, layout: CellLayout,
+                        out: torch.Tensor | None = None) -> torch.Tensor:
+    """(B, cells, 208): every actuator's 201 inputs, then zeros; rows past a robot's actuators are padding."""
+    return _rows(_table(blocks, time, layout), layout.modular_rows, out)
