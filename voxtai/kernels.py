@@ -40,6 +40,8 @@ GOAL_BONUS = 1.0
 ACTION_MIN, ACTION_MAX = 0.6, 1.6
 RIGID = 1
 
+CPU_SPREAD = 512  # see advance()
+
 # Robot status and metric columns.
 DONE, STEPS, UNSTABLE, GOAL = range(4)
 COM_X, COM_X0, LAST_REWARD, REWARD_SUM = range(4)
@@ -363,14 +365,19 @@ def com_x(P: tmpl, n):
 
 
 @ti.kernel
-def advance(n_steps: ti.i32, max_points: ti.template(), max_edges: ti.template(),
+def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(), max_edges: ti.template(),
             max_voxels: ti.template(), actions: arr, pos: arr, vel: arr, vel_true: arr,
             pos_last: arr, status: arr, metrics: arr, n_points: arr, n_edges: arr, n_voxels: arr,
             n_surface: arr, edge_ends: arr, edge_k: arr, edge_l0: arr, edge_act: arr,
             vox_points: arr, vox_edges: arr, vox_flags: arr, vox_info: arr):
     """Advance every unfinished robot by up to n_steps env steps with its held `actions`."""
-    for b in range(pos.shape[0]):
-        if status[b, DONE] == 0:
+    # Taichi's CPU backend hands each thread at least 512 consecutive iterations, which would put
+    # a batch of up to 512 robots on one core. With spread = CPU_SPREAD robot b owns iterations
+    # b * spread ... and the others are skipped (a few ns each, against ~1e5 cycles per
+    # robot-step), so every core gets robots. On CUDA spread = 1: one thread per robot.
+    for task in range(pos.shape[0] * spread):
+        b = task // spread
+        if task % spread == 0 and status[b, DONE] == 0:
             n, ne, nv = n_points[b], n_edges[b], n_voxels[b]
             P = ti.Matrix.zero(float, max_points, 2)
             V = ti.Matrix.zero(float, max_points, 2)

@@ -109,7 +109,7 @@ class BatchSim:
         a = self.check_actions(actions)
         t = self.topology
         kernels.advance(
-            n_steps, *self._local_sizes, a, self.pos, self.vel, self.vel_true, self.pos_last,
+            n_steps, 1 if self.backend.arch == "cuda" else kernels.CPU_SPREAD, *self._local_sizes, a, self.pos, self.vel, self.vel_true, self.pos_last,
             self.status, self.metrics, t.n_points, t.n_edges, t.n_voxels, t.n_surface, t.edge_ends, t.edge_k, t.edge_l0,
             t.edge_act, t.vox_points, t.vox_edges, t.vox_flags, t.vox_info,
         )
