@@ -255,8 +255,80 @@ def fixed(
                 generations=generations, seed=seed))
 
 
-def main():
-    app(prog_name="voxtai")
+@app.command()
+@one_line_errors
+def transfer(
+    runs: List[Path] = typer.Argument(..., help="run directories (voxtai coopt / voxtai fixed)"),
+    distance: List[int] = typer.Option([1, 2, 3, 4, 5], "--distance", help="body mutations away"),
+    neighbours: int = typer.Option(20, "--neighbours", help="distinct neighbours per distance"),
+    shots: List[int] = typer.Option([0, 1], "--shots", help="0 = zero-shot, 1 = one-shot"),
+    generation: Optional[List[int]] = typer.Option(None, "--generation", help="saved generation(s); default the last"),
+    seed: int = typer.Option(0, "--seed"),
+    out: Path = typer.Option(Path("results/transfer"), "--out"),
+    arch: Optional[str] = typer.Option(None, "--arch", help="default: each run's own"),
+):
+    """Zero- and one-shot transfer of run champions to mutated bodies (paper 4.4, Figs. 8-9)."""
+    from voxtai.transfer import load_sources, summary, transfer_study, write_rows
+
+    if any(d < 1 for d in distance):
+        raise VoxtaiError(f"--distance must be 1 or more, got {sorted(set(d for d in distance if d < 1))}")
+    if neighbours < 1:
+        raise VoxtaiError("--neighbours must be at least 1")
+    if not set(shots) <= {0, 1} or not shots:
+        raise VoxtaiError("--shots takes 0 and/or 1")
+    sources = [s for run in runs for s in load_sources(run, generation)]
+    with Progress(*Progress.get_default_columns(), console=console) as bar:
+        task = bar.add_task(f"transfer: {len(sources)} source(s) x {len(distance)} distance(s)", total=1)
+
+        def report(done, total):
+            bar.update(task, completed=done, total=total)
+
+        rows = transfer_study(sources, sorted(set(distance)), neighbours, tuple(shots), seed,
+                              arch=arch, progress=report)
+    path = out / "transfer.csv"
+    write_rows(path, rows)
+    table = Table(title="mean relative change in fitness")
+    for col in ("controller", "distance", "zero-shot", "one-shot", "samples"):
+        table.add_column(col, justify="right")
+    for (controller, d), (z, o, n) in summary(rows).items():
+        table.add_row(controller, str(d), f"{z:+.3f}", f"{o:+.3f}", str(n))
+    console.print(table)
+    console.print(f"written to {path}")
+
+
+def _is_int(token: str) -> bool:
+    return token.lstrip("-").isdigit() and not token.startswith("--")
+
+
+# Options that take several values after one flag (`--distance 1 2 3`), with what a value looks like.
+MULTI_VALUE = {
+    "--batch": _is_int, "--distance": _is_int, "--shots": _is_int, "--generation": _is_int,
+    "--precision": lambda t: t in ("f64", "f32"), "--controller": lambda t: t in ("modular", "global"),
+}
+
+
+def expand_multi_value(argv: List[str]) -> List[str]:
+    """Rewrite `--opt a b c` as `--opt a --opt b --opt c` for the options in MULTI_VALUE (Click
+    itself takes one value per flag)."""
+    out: List[str] = []
+    i = 0
+    while i < len(argv):
+        token = argv[i]
+        out.append(token)
+        i += 1
+        looks_like = MULTI_VALUE.get(token)
+        if looks_like and i < len(argv):
+            out.append(argv[i])
+            i += 1
+            while i < len(argv) and looks_like(argv[i]):
+                out += [token, argv[i]]
+                i += 1
+    return out
+
+
+def main(argv: Optional[List[str]] = None):
+    args = expand_multi_value(list(sys.argv[1:] if argv is None else argv))
+    app(args=args, prog_name="voxtai")
 
 
 if __name__ == "__main__":

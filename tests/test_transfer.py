@@ -1,0 +1,89 @@
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from voxtai.cli import app, expand_multi_value
+from voxtai.config import RunConfig
+from voxtai.mutation import mutate_body
+from voxtai.runner import Run
+from voxtai.transfer import load_sources, neighbours, summary, transfer_study
+
+SMALL = dict(reps=2, generations=2, episode_steps=40, save_every=1, checkpoint_every=1)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    Run.create(root / "coopt", RunConfig(**SMALL)).run()
+    Run.create(root / "fixed", RunConfig(experiment="fixed", bodies=["worm"], controller="global", **SMALL)).run()
+    return root
+
+
+def test_neighbours_are_distinct_and_d_mutations_away():
+    body = np.array([[0] * 5] * 3 + [[3, 3, 4, 0, 0], [3, 2, 4, 1, 0]])
+    for d in (1, 3):
+        found = neighbours(body, d, 20, np.random.default_rng([7, d]))
+        assert len(found) == 20
+        keys = {b.tobytes() for b in found}
+        assert len(keys) == 20 and body.tobytes() not in keys
+        # Replaying the same generator by hand: each neighbour is d chained mutations.
+        rng = np.random.default_rng([7, d])
+        replay = []
+        while len(replay) < 20:
+            b = body
+            for _ in range(d):
+                b = mutate_body(b, rng)
+            if b.tobytes() != body.tobytes() and b.tobytes() not in {x.tobytes() for x in replay}:
+                replay.append(b)
+        assert all(np.array_equal(a, b) for a, b in zip(found, replay))
+
+
+def test_zero_and_one_shot_on_real_runs(runs):
+    sources = load_sources(runs / "coopt") + load_sources(runs / "fixed")
+    assert len(sources) == 4 and all(s.generation == 2 for s in sources)
+    rows = transfer_study(sources, [1, 2], count=3, seed=1)
+    assert len(rows) == 4 * 2 * 3
+    for r in rows:
+        assert r["f_one"] >= r["f_zero"]  # the one-shot best includes the unmutated controller
+        assert r["neighbour_body"] != r["source_body"]
+    again = transfer_study(sources, [1, 2], count=3, seed=1)
+    assert again == rows  # seeded and reproducible
+    table = summary(rows)
+    assert set(table) == {("modular", 1), ("modular", 2), ("global", 1), ("global", 2)}
+
+
+def test_transfer_to_own_body_changes_nothing(runs):
+    sources = [s for s in load_sources(runs / "fixed") if s.fitness > 0] or load_sources(runs / "fixed")
+    rows = transfer_study(sources, [0], count=20, seed=0, shots=(0,))
+    for r in rows:
+        assert r["f_zero"] == r["f_original"]
+        if r["f_original"] > 0:
+            assert r["rel_zero"] == 0.0
+
+
+def test_batch_size_does_not_change_results(runs):
+    sources = load_sources(runs / "coopt")
+    big = transfer_study(sources, [1], count=4, seed=2)
+    small = transfer_study(sources, [1], count=4, seed=2, max_batch=17)
+    assert big == small
+
+
+def test_cli_transfer_and_errors(runs, tmp_path):
+    args = expand_multi_value(["transfer", str(runs / "coopt"), "--distance", "1", "2", "--neighbours", "2",
+                               "--out", str(tmp_path)])
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    lines = (tmp_path / "transfer.csv").read_text().splitlines()
+    assert len(lines) == 1 + 2 * 2 * 2
+    for bad, message in ((["transfer", str(tmp_path), "--distance", "1"], "not a voxtai run"),
+                         (["transfer", str(runs / "coopt"), "--generation", "9"], "not saved"),
+                         (["transfer", str(runs / "coopt"), "--distance", "0"], "1 or more")):
+        result = CliRunner().invoke(app, bad)
+        assert result.exit_code == 1 and message in result.output, result.output
+
+
+def test_multi_value_options_expand():
+    assert expand_multi_value(["transfer", "r", "--distance", "1", "2", "3", "--out", "x"]) == [
+        "transfer", "r", "--distance", "1", "--distance", "2", "--distance", "3", "--out", "x"]
+    assert expand_multi_value(["bench", "--precision", "f64", "f32", "--batch", "8"]) == [
+        "bench", "--precision", "f64", "--precision", "f32", "--batch", "8"]

@@ -1,0 +1,191 @@
+"""Transfer studies (paper 4.4, method spec §7.4): how a controller survives body mutations.
+
+For every source (a run's best individual of a repetition at a saved generation), neighbours at
+distance d are d successive body mutations of its body (the evolution operator, constraints
+included), distinct from each other and from the source. Zero-shot: the unchanged controller on
+the neighbour (F0). One-shot: one generation of controller-only evolution started from 16 copies
+of the transferred controller; its best is F1 = max(F0, max_k F(theta + eps_k)) over the 16
+mutants (the copies and the unmutated newcomer all score F0). Relative change (F - F_orig) / F_orig,
+F_orig the controller's stored fitness on its own body; sources with F_orig <= 0 get no ratio.
+
+All evaluations of a study go through as few simulator batches as memory allows.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from voxtai.body import body_to_string
+from voxtai.config import RunConfig, load_config
+from voxtai.episodes import EpisodeConfig, Individual, evaluate
+from voxtai.errors import VoxtaiError
+from voxtai.mutation import mutate_body, mutate_controllers
+
+ONE_SHOT_CHILDREN = 16
+MAX_BATCH = 4096  # robots per simulator batch (controller weights dominate memory)
+MAX_TRIES = 200  # attempts per wanted neighbour before giving up on distinctness
+
+CSV_HEADER = ["run", "rep", "generation", "controller", "source_body", "distance", "neighbour",
+              "neighbour_body", "f_original", "f_zero", "f_one", "rel_zero", "rel_one"]
+
+
+@dataclass
+class Source:
+    run: Path
+    config: RunConfig
+    rep: int
+    generation: int
+    genome: torch.Tensor
+    body: np.ndarray
+    fitness: float
+
+
+def saved_generations(run: Path) -> list[int]:
+    return sorted({int(p.stem.split("_gen")[1]) for p in (run / "genomes").glob("rep*_gen*.npz")})
+
+
+def load_sources(run: Path, generations: list[int] | None = None) -> list[Source]:
+    """Best individuals of every repetition of `run` at `generations` (default: the last saved)."""
+    run = Path(run)
+    if not (run / "config.toml").exists() or not (run / "genomes").is_dir():
+        raise VoxtaiError(f"{run}: not a voxtai run directory (no config.toml and genomes/)")
+    config = load_config(run / "config.toml")
+    if len(config.bodies) > 1:
+        raise VoxtaiError(f"{run}: a joint (multi-body) run has no single source body to mutate")
+    saved = saved_generations(run)
+    if not saved:
+        raise VoxtaiError(f"{run}: no saved genomes yet")
+    wanted = generations or [saved[-1]]
+    missing = [g for g in wanted if g not in saved]
+    if missing:
+        raise VoxtaiError(f"{run}: generation(s) {missing} were not saved; saved: {saved}")
+    sources = []
+    for g in wanted:
+        for path in sorted((run / "genomes").glob(f"rep*_gen{g:05d}.npz")):
+            with np.load(path) as d:
+                sources.append(Source(run, config, int(d["rep"]), g, torch.from_numpy(d["genome"]),
+                                      d["bodies"][0].astype(np.int64), float(d["fitness"])))
+    return sources
+
+
+def neighbours(body: np.ndarray, distance: int, count: int, rng: np.random.Generator,
+               variant: str = "code") -> list[np.ndarray]:
+    """`count` distinct bodies, each `distance` successive mutations away from `body`."""
+    if distance == 0:
+        return [body.copy()]
+    found: list[np.ndarray] = []
+    seen = {body.tobytes()}
+    tries = 0
+    while len(found) < count and tries < MAX_TRIES * count:
+        tries += 1
+        b = body
+        for _ in range(distance):
+            b = mutate_body(b, rng, variant)
+        if b.tobytes() not in seen:
+            seen.add(b.tobytes())
+            found.append(b)
+    return found
+
+
+@dataclass
+class Job:
+    source: int
+    distance: int
+    index: int
+    body: np.ndarray
+    genomes: torch.Tensor  # (17, P): the transferred controller, then its 16 mutants
+
+
+def _relative(f: float, f_orig: float) -> float:
+    return (f - f_orig) / f_orig if f_orig > 0 else float("nan")
+
+
+def transfer_study(sources: list[Source], distances: list[int], count: int = 20, shots=(0, 1),
+                   seed: int = 0, max_batch: int = MAX_BATCH, arch: str | None = None,
+                   progress: Callable[[int, int], None] | None = None) -> list[dict]:
+    """Rows of the study (one per source, distance and neighbour)."""
+    if any(d < 0 for d in distances):
+        raise VoxtaiError("distances must be 0 or more")
+    one_shot = 1 in shots
+    jobs: list[Job] = []
+    for s, src in enumerate(sources):
+        for d in distances:
+            seq = np.random.SeedSequence([seed, s, d])
+            rng = np.random.default_rng(seq)
+            trng = torch.Generator().manual_seed(int(seq.generate_state(1)[0]))
+            for k, nb in enumerate(neighbours(src.body, d, count, rng, src.config.body_mutation)):
+                genomes = src.genome.unsqueeze(0)
+                if one_shot:
+                    mutants = mutate_controllers(genomes.expand(ONE_SHOT_CHILDREN, -1), trng,
+                                                 src.config.controller_sigma)
+                    genomes = torch.cat([genomes, mutants])
+                jobs.append(Job(s, d, k, nb, genomes))
+    # Group by the episode settings that must be shared inside one batch.
+    def key(job: Job):
+        c = sources[job.source].config
+        return (c.controller, c.fitness, c.episode_steps, c.int_volume_bug, c.precision, arch or c.arch)
+
+    scores: dict[int, np.ndarray] = {}
+    per_job = (1 + ONE_SHOT_CHILDREN) if one_shot else 1
+    groups: dict[tuple, list[int]] = {}
+    for j, job in enumerate(jobs):
+        groups.setdefault(key(job), []).append(j)
+    done = 0
+    for (controller, fitness, steps, bug, precision, device), members in groups.items():
+        config = EpisodeConfig(controller=controller, steps=steps, fitness=fitness, volume_bug=bug,
+                               arch=device, precision=precision)
+        step = max(1, max_batch // per_job)
+        for start in range(0, len(members), step):
+            chunk = members[start:start + step]
+            individuals = [Individual([jobs[j].body], g, f"neighbour {jobs[j].index}")
+                           for j in chunk for g in jobs[j].genomes]
+            result = evaluate(individuals, config)
+            for n, j in enumerate(chunk):
+                scores[j] = result.fitness[n * per_job:(n + 1) * per_job]
+            done += len(chunk)
+            if progress:
+                progress(done, len(jobs))
+    rows = []
+    for j, job in enumerate(jobs):
+        src = sources[job.source]
+        f = scores[j]
+        f_zero = float(f[0])
+        f_one = float(max(f_zero, f[1:].max())) if one_shot else float("nan")
+        rows.append({
+            "run": str(src.run), "rep": src.rep, "generation": src.generation,
+            "controller": src.config.controller, "source_body": body_to_string(src.body),
+            "distance": job.distance, "neighbour": job.index, "neighbour_body": body_to_string(job.body),
+            "f_original": src.fitness, "f_zero": f_zero if 0 in shots else float("nan"), "f_one": f_one,
+            "rel_zero": _relative(f_zero, src.fitness) if 0 in shots else float("nan"),
+            "rel_one": _relative(f_one, src.fitness) if one_shot else float("nan"),
+        })
+    return rows
+
+
+def write_rows(path: Path, rows: list[dict]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CSV_HEADER)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+    tmp.replace(path)
+
+
+def summary(rows: list[dict]) -> dict[tuple[str, int], tuple[float, float, int]]:
+    """Mean relative change (zero-shot, one-shot) and sample count per (controller, distance)."""
+    out = {}
+    for key in sorted({(r["controller"], r["distance"]) for r in rows}):
+        sel = [r for r in rows if (r["controller"], r["distance"]) == key]
+        z = np.array([r["rel_zero"] for r in sel], dtype=float)
+        o = np.array([r["rel_one"] for r in sel], dtype=float)
+        out[key] = (float(np.nanmean(z)) if np.isfinite(z).any() else float("nan"),
+                    float(np.nanmean(o)) if np.isfinite(o).any() else float("nan"), len(sel))
+    return out
