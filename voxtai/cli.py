@@ -201,10 +201,17 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
         config = base.replace(**overrides)
         out = out or Path("results") / f"{default_name}-{config.controller}"
         run = Run.create(out, config)
+    _evolve(run)
+    console.print(f"finished: {out}/ (fitness.csv, genealogy.csv, genomes/, final/)")
+
+
+def _evolve(run) -> None:
+    """Run an evolution with a rich progress bar: generation, best per repetition, speed, ETA."""
     cfg = run.config
     total = cfg.total_generations
     with Progress(*Progress.get_default_columns(), TextColumn("{task.fields[info]}"), console=console) as bar:
-        task = bar.add_task(f"{cfg.experiment} {cfg.controller} x{cfg.reps}", total=total + 1, info="")
+        name = f"{run.out.name}: {cfg.experiment} {cfg.controller} x{cfg.reps}"
+        task = bar.add_task(name, total=total + 1, info="")
 
         def report(p):
             bar.update(task, completed=p["generation"] + 1,
@@ -212,7 +219,6 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
                             f"max {p['best_max']:.3f}  {p['robot_steps_per_s']:,.0f} robot-steps/s")
 
         run.run(report)
-    console.print(f"finished: {out}/ (fitness.csv, genealogy.csv, genomes/, final/)")
 
 
 _CONFIG = typer.Option(None, "--config", help="TOML file (configs/*.toml); options override it")
@@ -294,6 +300,63 @@ def transfer(
         table.add_row(controller, str(d), f"{z:+.3f}", f"{o:+.3f}", str(n))
     console.print(table)
     console.print(f"written to {path}")
+
+
+@app.command()
+@one_line_errors
+def study(
+    config: Path = typer.Option(Path("configs/smoke.toml"), "--config", help="study TOML (configs/smoke.toml)"),
+    out: Path = typer.Option(Path("results/smoke"), "--out"),
+):
+    """Co-optimisation for both controllers, fixed and joint runs, transfer, figures and report."""
+    from voxtai.study import load_study, run_study
+
+    plan = load_study(config)
+    console.print(f"study {config}: {len(plan.runs)} evolution runs"
+                  f"{', then transfer' if plan.transfer else ''}, figures and report -> {out}/")
+    made = run_study(plan, out, _evolve, console.print)
+    console.print(f"figures: {len(made['figures'])} files in {out}/figures/; report: {made['report']}")
+
+
+@app.command()
+@one_line_errors
+def plot(
+    results: List[Path] = typer.Argument(..., help="run directories, transfer.csv files or folders of them"),
+    out: Path = typer.Option(..., "--out", help="directory for figures (PNG + PDF) and report.md/.csv"),
+):
+    """The paper's Figures 3, 6-10 and the statistics report from whichever results are present."""
+    from voxtai.figures import all_figures
+    from voxtai.results import find_runs, load_transfer
+    from voxtai.stats import report, write_report
+
+    runs, tables = find_runs(results)
+    rows = [r for t in tables for r in load_transfer(t)]
+    figures = all_figures(runs, rows, out)
+    md, _ = write_report(report(runs, rows), out)
+    console.print(f"{len(runs)} run(s), {len(tables)} transfer table(s): {len(figures)} figure files and {md}")
+
+
+@app.command()
+@one_line_errors
+def render(
+    source: Path = typer.Argument(..., help="a run directory or a genome file (genomes/*.npz)"),
+    out: Path = typer.Option(..., "--out", help="FILE.png (gait strip) or FILE.gif (animation)"),
+    generation: Optional[int] = typer.Option(None, "--generation", help="saved generation (default: last)"),
+    rep: int = typer.Option(0, "--rep", help="repetition of a run directory"),
+    interval: int = typer.Option(50, "--interval", help="steps between frames of the strip"),
+):
+    """Render a gait: a strip of frames like the paper's Fig. 4, or an animated GIF."""
+    from voxtai.render import gait_animation, gait_strip, load_individual, record_gait
+
+    if out.suffix not in (".png", ".gif"):
+        raise VoxtaiError(f"{out}: --out must end in .png (strip) or .gif (animation)")
+    if interval < 1:
+        raise VoxtaiError("--interval must be at least 1")
+    body, controller, genome = load_individual(source, generation, rep)
+    gait = record_gait(body, controller, genome)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    frames = gait_strip(gait, out, interval) if out.suffix == ".png" else gait_animation(gait, out)
+    console.print(f"{out}: {frames} frames")
 
 
 def _is_int(token: str) -> bool:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 import torch
@@ -69,8 +70,11 @@ def _synchronize(sim: BatchSim) -> None:
         torch.cuda.synchronize()
 
 
-def run_episodes(sim: BatchSim, arch: Architecture, genomes: torch.Tensor, config: EpisodeConfig):
-    """Drive `sim` (fresh from reset) with one genome per robot; returns (query_times, bridge_s)."""
+def run_episodes(sim: BatchSim, arch: Architecture, genomes: torch.Tensor, config: EpisodeConfig,
+                 after_query: Callable[[BatchSim], None] | None = None):
+    """Drive `sim` (fresh from reset) with one genome per robot; returns (query_times, bridge_s).
+
+    `after_query(sim)` (e.g. a recorder) runs after each held action block."""
     layout = CellLayout.of(sim)
     policy = Policy.of(arch, genomes.to(device=sim.backend.device, dtype=sim.backend.dtype).contiguous())
     queries = -(-config.steps // config.action_repeat)
@@ -92,6 +96,8 @@ def run_episodes(sim: BatchSim, arch: Architecture, genomes: torch.Tensor, confi
         bridge += time.perf_counter() - start
         times.append(int(clock[0, 0]))
         sim.step(act, min(config.action_repeat, config.steps - q * config.action_repeat))
+        if after_query is not None:
+            after_query(sim)
     return times, bridge
 
 
