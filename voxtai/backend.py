@@ -57,8 +57,11 @@ def use_backend(arch: str = "cpu", precision: str = "f64") -> Backend:
         raise VoxtaiError("arch 'cuda' asked for, but torch sees no CUDA GPU on this machine")
     import taichi as ti
 
+    threads = os.environ.get("VOXTAI_CPU_THREADS")  # set by launchers that share a node between tasks
+    extra = {"cpu_max_num_threads": int(threads)} if threads else {}
     with contextlib.redirect_stdout(io.StringIO()):  # Taichi announces its arch on stdout
         ti.init(
+            **extra,
             arch=ti.cuda if arch == "cuda" else ti.cpu,
             default_fp=ti.f64 if precision == "f64" else ti.f32,
             default_ip=ti.i32,

@@ -174,23 +174,23 @@ def evaluate(
 
 
 def _study(experiment: str, default_name: str, config_file: Optional[Path], out: Optional[Path],
-           resume: bool, overrides: dict) -> None:
-    """Create (or resume) a run directory and evolve it with a progress bar."""
+           resume: bool, overrides: dict, options) -> None:
+    """Create (or resume) a run, or a run cut into repetition groups, and evolve it."""
     from dataclasses import asdict
 
     from voxtai.config import RunConfig, load_config
-    from voxtai.runner import Run
+    from voxtai.launch import finished, split, tasks_of, write_manifest
 
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if resume:
         if out is None:
             raise VoxtaiError("--resume needs --out DIR, the run to continue")
-        run = Run.open(out)
-        changed = [k for k, v in overrides.items() if asdict(run.config).get(k) != v]
+        config, tasks = tasks_of(out)
+        changed = [k for k, v in overrides.items() if asdict(config).get(k) != v]
         if changed or config_file:
-            raise VoxtaiError(f"{out}: a resumed run keeps its stored config.toml; drop "
+            raise VoxtaiError(f"{out}: a resumed run keeps its stored configuration; drop "
                               f"{', '.join('--' + k.replace('_', '-') for k in changed) or '--config'}")
-        if run.finished:
+        if finished(tasks):
             console.print(f"{out}: this run has already finished; nothing to do")
             return
     else:
@@ -200,9 +200,32 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
             raise VoxtaiError(f"{config_file}: experiment = {base.experiment!r}, but this command runs {experiment!r}")
         config = base.replace(**overrides)
         out = out or Path("results") / f"{default_name}-{config.controller}"
-        run = Run.create(out, config)
-    _evolve(run)
-    console.print(f"finished: {out}/ (fitness.csv, genealogy.csv, genomes/, final/)")
+        if out.exists() and any(out.iterdir()):
+            raise VoxtaiError(f"{out}: directory exists and is not empty; use --resume to continue it "
+                              f"or choose another --out")
+        if options.reps_per_task is not None:
+            write_manifest(out, config, options.reps_per_task)
+        tasks = split(config, out, options.reps_per_task)
+    _launch(tasks, options)
+    console.print(f"finished: {out}/ (fitness.csv, genealogy.csv, genomes/, final/"
+                  f"{'; one run directory per repetition group' if options.reps_per_task else ''})")
+
+
+def _launch(tasks, options) -> None:
+    """Run evolution tasks: in this process with a detailed bar, or on Ray/SLURM with one bar per task."""
+    from voxtai.launch import generations_done, launch, open_task
+
+    if options.launcher == "local":
+        launch(tasks, options, run_local=lambda t: _evolve(open_task(t)) or t.out)
+        return
+    with Progress(*Progress.get_default_columns(), console=console) as bar:
+        ids = [bar.add_task(Path(t.out).name, total=t.config["generations"] + 1) for t in tasks]
+
+        def monitor(ts):
+            for i, t in zip(ids, ts):
+                bar.update(i, completed=generations_done(t))
+
+        launch(tasks, options, monitor)
 
 
 def _evolve(run) -> None:
@@ -222,6 +245,19 @@ def _evolve(run) -> None:
 
 
 _CONFIG = typer.Option(None, "--config", help="TOML file (configs/*.toml); options override it")
+_LAUNCHER = typer.Option("local", "--launcher", help="local, ray or slurm (submitit)")
+_REPS_PER_TASK = typer.Option(None, "--reps-per-task", help="cut the repetitions into groups of K, one task each")
+_RAY_ADDRESS = typer.Option(None, "--ray-address", help="Ray cluster (default $RAY_ADDRESS, else a local one)")
+_PARTITION = typer.Option(None, "--slurm-partition")
+_SLURM_TIME = typer.Option(24 * 60, "--slurm-time", help="minutes per job")
+_SLURM_GPUS = typer.Option(0, "--slurm-gpus", help="GPUs per job")
+
+
+def _options(launcher, reps_per_task, ray_address, partition, slurm_time, slurm_gpus):
+    from voxtai.launch import LaunchOptions
+
+    return LaunchOptions(launcher=launcher, reps_per_task=reps_per_task, ray_address=ray_address,
+                         slurm_partition=partition, slurm_time_min=slurm_time, slurm_gpus=slurm_gpus)
 _OUT = typer.Option(None, "--out", help="run directory (default results/<experiment>-<controller>)")
 _RESUME = typer.Option(False, "--resume", help="continue the run in --out from its last checkpoint")
 
@@ -236,10 +272,17 @@ def coopt(
     config: Optional[Path] = _CONFIG,
     out: Optional[Path] = _OUT,
     resume: bool = _RESUME,
+    launcher: str = _LAUNCHER,
+    reps_per_task: Optional[int] = _REPS_PER_TASK,
+    ray_address: Optional[str] = _RAY_ADDRESS,
+    slurm_partition: Optional[str] = _PARTITION,
+    slurm_time: int = _SLURM_TIME,
+    slurm_gpus: int = _SLURM_GPUS,
 ):
     """Co-optimise body and controller (paper 4.1); all repetitions in one batch."""
     _study("coopt", "coopt", config, out, resume,
-           dict(controller=controller, reps=reps, generations=generations, seed=seed))
+           dict(controller=controller, reps=reps, generations=generations, seed=seed),
+           _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus))
 
 
 @app.command()
@@ -253,12 +296,19 @@ def fixed(
     config: Optional[Path] = _CONFIG,
     out: Optional[Path] = _OUT,
     resume: bool = _RESUME,
+    launcher: str = _LAUNCHER,
+    reps_per_task: Optional[int] = _REPS_PER_TASK,
+    ray_address: Optional[str] = _RAY_ADDRESS,
+    slurm_partition: Optional[str] = _PARTITION,
+    slurm_time: int = _SLURM_TIME,
+    slurm_gpus: int = _SLURM_GPUS,
 ):
     """Evolve controllers on fixed bodies (paper 4.2); several --body = joint min-fitness (4.3)."""
     name = "fixed-" + "-".join(body) if body and all(b.isalpha() for b in body) else "fixed"
     _study("fixed", name, config, out, resume,
            dict(bodies=list(body) if body else None, controller=controller, reps=reps,
-                generations=generations, seed=seed))
+                generations=generations, seed=seed),
+           _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus))
 
 
 @app.command()
@@ -272,6 +322,12 @@ def transfer(
     seed: int = typer.Option(0, "--seed"),
     out: Path = typer.Option(Path("results/transfer"), "--out"),
     arch: Optional[str] = typer.Option(None, "--arch", help="default: each run's own"),
+    launcher: str = _LAUNCHER,
+    reps_per_task: Optional[int] = typer.Option(None, "--reps-per-task", help="sources (run champions) per task"),
+    ray_address: Optional[str] = _RAY_ADDRESS,
+    slurm_partition: Optional[str] = _PARTITION,
+    slurm_time: int = _SLURM_TIME,
+    slurm_gpus: int = _SLURM_GPUS,
 ):
     """Zero- and one-shot transfer of run champions to mutated bodies (paper 4.4, Figs. 8-9)."""
     from voxtai.transfer import load_sources, summary, transfer_study, write_rows
@@ -282,17 +338,29 @@ def transfer(
         raise VoxtaiError("--neighbours must be at least 1")
     if not set(shots) <= {0, 1} or not shots:
         raise VoxtaiError("--shots takes 0 and/or 1")
-    sources = [s for run in runs for s in load_sources(run, generation)]
-    with Progress(*Progress.get_default_columns(), console=console) as bar:
-        task = bar.add_task(f"transfer: {len(sources)} source(s) x {len(distance)} distance(s)", total=1)
-
-        def report(done, total):
-            bar.update(task, completed=done, total=total)
-
-        rows = transfer_study(sources, sorted(set(distance)), neighbours, tuple(shots), seed,
-                              arch=arch, progress=report)
+    options = _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus)
     path = out / "transfer.csv"
-    write_rows(path, rows)
+    if options.distributed:  # slices of sources as tasks, each writing a part; merged in order
+        from voxtai.launch import launch, run_transfer_task, split_transfer
+        from voxtai.results import load_transfer
+        from voxtai.transfer import merge_parts
+
+        tasks = split_transfer(runs, generation, sorted(set(distance)), neighbours, shots, seed, out, reps_per_task)
+        with console.status(f"transfer: {len(tasks)} task(s) on {launcher}"):
+            parts = launch(tasks, options, fn=run_transfer_task)
+        merge_parts([Path(p) for p in parts], path)
+        rows = load_transfer(path)
+    else:
+        sources = [s for run in runs for s in load_sources(run, generation)]
+        with Progress(*Progress.get_default_columns(), console=console) as bar:
+            task = bar.add_task(f"transfer: {len(sources)} source(s) x {len(distance)} distance(s)", total=1)
+
+            def report(done, total):
+                bar.update(task, completed=done, total=total)
+
+            rows = transfer_study(sources, sorted(set(distance)), neighbours, tuple(shots), seed,
+                                  arch=arch, progress=report)
+        write_rows(path, rows)
     table = Table(title="mean relative change in fitness")
     for col in ("controller", "distance", "zero-shot", "one-shot", "samples"):
         table.add_column(col, justify="right")
@@ -307,14 +375,21 @@ def transfer(
 def study(
     config: Path = typer.Option(Path("configs/smoke.toml"), "--config", help="study TOML (configs/smoke.toml)"),
     out: Path = typer.Option(Path("results/smoke"), "--out"),
+    launcher: str = _LAUNCHER,
+    reps_per_task: Optional[int] = _REPS_PER_TASK,
+    ray_address: Optional[str] = _RAY_ADDRESS,
+    slurm_partition: Optional[str] = _PARTITION,
+    slurm_time: int = _SLURM_TIME,
+    slurm_gpus: int = _SLURM_GPUS,
 ):
     """Co-optimisation for both controllers, fixed and joint runs, transfer, figures and report."""
     from voxtai.study import load_study, run_study
 
     plan = load_study(config)
+    options = _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus)
     console.print(f"study {config}: {len(plan.runs)} evolution runs"
                   f"{', then transfer' if plan.transfer else ''}, figures and report -> {out}/")
-    made = run_study(plan, out, _evolve, console.print)
+    made = run_study(plan, out, options, lambda tasks: _launch(tasks, options), console.print)
     console.print(f"figures: {len(made['figures'])} files in {out}/figures/; report: {made['report']}")
 
 

@@ -30,8 +30,9 @@ class RunConfig:
     controller: str = "modular"
     bodies: list[str] = field(default_factory=list)  # fixed runs: one = 4.2, several = joint (4.3)
     reps: int = 1
+    first_rep: int = 0  # index of this run's first repetition (a group of a larger study)
     generations: int = 100
-    seed: int = 1  # repetition k (0-based) uses seed + k, so the paper's seeds 1..R by default
+    seed: int = 1  # repetition k (0-based, global) uses seed + k, so the paper's seeds 1..R by default
     population: int = 16
     newcomers: int = 1
     mc_ratio: float = 0.5  # share of offspring made by body mutation (co-optimisation only)
@@ -72,6 +73,8 @@ class RunConfig:
                 bad(key, "must be at least 1")
         if self.newcomers < 0:
             bad("newcomers", "must be 0 or more")
+        if self.first_rep < 0:
+            bad("first_rep", "must be 0 or more")
         if self.seed < 0:
             bad("seed", "must be 0 or more")
         if not 0.0 <= self.mc_ratio <= 1.0:

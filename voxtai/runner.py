@@ -153,7 +153,8 @@ class Run:
         cfg = self.config
         done, reps = self._restore()
         if done < 0:  # generation 0: random individuals
-            reps = [Repetition.start(k, cfg.seed + k) for k in range(cfg.reps)]
+            indices = range(cfg.first_rep, cfg.first_rep + cfg.reps)
+            reps = [Repetition.start(k, cfg.seed + k) for k in indices]
             batches = [self.evolution.initial(rep) for rep in reps]
             started = time.perf_counter()
             result = self.evolution.evaluate(batches)

@@ -78,41 +78,60 @@ def load_study(path: Path) -> StudyPlan:
     return StudyPlan(runs, transfer, controllers)
 
 
-def run_study(plan: StudyPlan, out: Path, evolve: Callable, announce: Callable[[str], None]) -> dict:
-    """Run every study of the plan (evolve(Run) shows progress), then transfer, figures, report."""
+def run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announce: Callable[[str], None]) -> dict:
+    """Every evolution run of the plan as tasks (launch_runs(tasks) runs them, with progress),
+    then the transfer study, the figures and the report."""
     from voxtai.figures import all_figures
+    from voxtai.launch import (MANIFEST, launch, read_manifest, run_transfer_task, split, split_transfer,
+                               tasks_of, write_manifest)
     from voxtai.results import find_runs, load_transfer
-    from voxtai.runner import Run
     from voxtai.stats import report, write_report
-    from voxtai.transfer import load_sources, transfer_study, write_rows
+    from voxtai.transfer import merge_parts
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    tasks = []
     for name, config in plan.runs:
         path = out / name
         if path.exists() and any(path.iterdir()):
-            run = Run.open(path)
-            if run.config != config:
-                raise VoxtaiError(f"{path}: holds a run with another configuration; use another --out")
-            if run.finished:
-                announce(f"{name}: finished earlier, skipped")
-                continue
+            stored, existing = tasks_of(path)
+            k = read_manifest(path)[1] if (path / MANIFEST).exists() else None
+            if stored != config or k != options.reps_per_task:
+                raise VoxtaiError(f"{path}: holds a run with another configuration or grouping; use another --out")
         else:
-            run = Run.create(path, config)
-        evolve(run)
+            if options.reps_per_task is not None:
+                write_manifest(path, config, options.reps_per_task)
+            existing = split(config, path, options.reps_per_task)
+        todo = [t for t in existing if not (Path(t.out) / "FINISHED").exists()]
+        if not todo:
+            announce(f"{name}: finished earlier, skipped")
+        tasks += todo
+    if tasks:
+        launch_runs(tasks)
     table = out / "transfer" / "transfer.csv"
     if plan.transfer and not table.exists():
         t = plan.transfer
-        sources = []
-        for name, config in plan.runs:
-            if config.experiment == "coopt":
-                sources += load_sources(out / name, t["generations"] or None)
-            elif len(config.bodies) == 1:
-                sources += load_sources(out / name)
-        announce(f"transfer: {len(sources)} sources x distances {t['distances']} x {t['neighbours']} neighbours")
-        write_rows(table, transfer_study(sources, t["distances"], t["neighbours"], seed=t["seed"]))
+        coopt = [out / n for n, c in plan.runs if c.experiment == "coopt"]
+        fixed = [out / n for n, c in plan.runs if c.experiment == "fixed" and len(c.bodies) == 1]
+        parts = []
+        for runs, generations in ((coopt, t["generations"] or None), (fixed, None)):
+            group_dirs = [g for r in runs for g in _run_dirs(r)]
+            if group_dirs:
+                jobs = split_transfer(group_dirs, generations, t["distances"], t["neighbours"], (0, 1), t["seed"],
+                                      out / "transfer" / ("coopt" if runs is coopt else "fixed"),
+                                      options.reps_per_task)
+                announce(f"transfer: {len(jobs)} task(s) for {len(group_dirs)} run(s)")
+                parts += launch(jobs, options, fn=run_transfer_task)
+        merge_parts([Path(p) for p in parts], table)
     runs, tables = find_runs([out])
     rows = [r for tab in tables for r in load_transfer(tab)]
     figures = all_figures(runs, rows, out / "figures")
     md, csv_path = write_report(report(runs, rows), out)
     return {"figures": figures, "report": md, "report_csv": csv_path}
+
+
+def _run_dirs(path: Path) -> list[Path]:
+    """The run directories of a study entry: itself, or its repetition groups."""
+    if (path / "config.toml").exists():
+        return [path]
+    return sorted(p.parent for p in path.glob("*/config.toml"))

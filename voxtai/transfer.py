@@ -108,15 +108,16 @@ def _relative(f: float, f_orig: float) -> float:
 
 def transfer_study(sources: list[Source], distances: list[int], count: int = 20, shots=(0, 1),
                    seed: int = 0, max_batch: int = MAX_BATCH, arch: str | None = None,
-                   progress: Callable[[int, int], None] | None = None) -> list[dict]:
-    """Rows of the study (one per source, distance and neighbour)."""
+                   progress: Callable[[int, int], None] | None = None, first_index: int = 0) -> list[dict]:
+    """Rows of the study (one per source, distance and neighbour). Source s draws its neighbours
+    and mutants from seed (seed, first_index + s, d), so a slice of a study reproduces its rows."""
     if any(d < 0 for d in distances):
         raise VoxtaiError("distances must be 0 or more")
     one_shot = 1 in shots
     jobs: list[Job] = []
     for s, src in enumerate(sources):
         for d in distances:
-            seq = np.random.SeedSequence([seed, s, d])
+            seq = np.random.SeedSequence([seed, first_index + s, d])
             rng = np.random.default_rng(seq)
             trng = torch.Generator().manual_seed(int(seq.generate_state(1)[0]))
             for k, nb in enumerate(neighbours(src.body, d, count, rng, src.config.body_mutation)):
@@ -166,6 +167,16 @@ def transfer_study(sources: list[Source], distances: list[int], count: int = 20,
             "rel_one": _relative(f_one, src.fitness) if one_shot else float("nan"),
         })
     return rows
+
+
+def merge_parts(parts: list[Path], path: Path) -> None:
+    """Concatenate part files (in order) into one table, atomically."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", newline="") as out:
+        for i, part in enumerate(parts):
+            lines = Path(part).read_text().splitlines(keepends=True)
+            out.writelines(lines if i == 0 else lines[1:])
+    tmp.replace(path)
 
 
 def write_rows(path: Path, rows: list[dict]) -> None:

@@ -1,0 +1,273 @@
+"""Spreading a study's repetition groups over processes or machines: local, Ray, SLURM (submitit).
+
+A study of R repetitions is cut into groups of K (`--reps-per-task K`); each group is one task
+that batches its K repetitions in one simulator on its node and writes its own run directory
+(DIR/reps{a}-{b}/, a complete run with first_rep = a). Repetition k has seed + k and the same
+global index whatever the grouping, so its rows and genomes are identical under every launcher.
+A task that dies is retried and resumes from its run's last checkpoint; a finished group returns
+at once, so rerunning a finished study does nothing. The driver shows every task's progress in
+one rich view by reading the groups' fitness.csv files.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+from voxtai.config import RunConfig, from_dict
+from voxtai.errors import VoxtaiError
+
+LAUNCHERS = ("local", "ray", "slurm")
+RETRIES = 3
+
+
+@dataclass
+class LaunchOptions:
+    launcher: str = "local"
+    reps_per_task: int | None = None
+    ray_address: str | None = None
+    slurm_partition: str | None = None
+    slurm_time_min: int = 24 * 60
+    slurm_gpus: int = 0
+    slurm_cpus: int | None = None
+    slurm_cluster: str | None = None  # submitit's cluster: None = auto (slurm), "local" for tests
+    cpus_per_task: int = 1  # Ray's num_cpus per task
+
+    def __post_init__(self):
+        if self.launcher not in LAUNCHERS:
+            raise VoxtaiError(f"unknown launcher {self.launcher!r}; choose local, ray or slurm")
+        if self.reps_per_task is not None and self.reps_per_task < 1:
+            raise VoxtaiError("--reps-per-task must be at least 1")
+
+    @property
+    def distributed(self) -> bool:
+        return self.launcher != "local" or self.reps_per_task is not None
+
+
+@dataclass
+class Task:
+    out: str
+    config: dict  # RunConfig as a plain dict (travels to other processes and machines)
+
+    @property
+    def run_config(self) -> RunConfig:
+        return from_dict(self.config, "task")
+
+
+def split(config: RunConfig, out: Path, reps_per_task: int | None) -> list[Task]:
+    """One task for the whole run (DIR itself), or one per group of `reps_per_task` repetitions."""
+    if reps_per_task is None:
+        return [Task(str(out), asdict(config))]
+    tasks = []
+    for a in range(0, config.reps, reps_per_task):
+        n = min(reps_per_task, config.reps - a)
+        first = config.first_rep + a
+        group = config.replace(first_rep=first, reps=n)
+        tasks.append(Task(str(Path(out) / f"reps{first:03d}-{first + n - 1:03d}"), asdict(group)))
+    return tasks
+
+
+def open_task(task: Task):
+    """The task's Run: created, or opened to continue (a retried task resumes its checkpoint)."""
+    from voxtai.runner import Run
+
+    out = Path(task.out)
+    config = task.run_config
+    if out.exists() and (out / "config.toml").exists():
+        run = Run.open(out)
+        if run.config != config:
+            raise VoxtaiError(f"{out}: holds a run with another configuration")
+    else:
+        if out.exists() and any(out.iterdir()):
+            raise VoxtaiError(f"{out}: not empty and not a run directory")
+        run = Run.create(out, config)
+    return run
+
+
+def run_task(task: Task) -> str:
+    """Evolve the task's run directory to the end (idempotent: a finished run returns at once)."""
+    run = open_task(task)
+    (Path(task.out) / ".worker.pid").write_text(str(os.getpid()))  # lets tests kill a worker
+    run.run()
+    return task.out
+
+
+MANIFEST = "launch.toml"
+
+
+def write_manifest(out: Path, config: RunConfig, reps_per_task: int) -> None:
+    from voxtai.config import to_toml
+    from voxtai.runner import atomic_write
+
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / MANIFEST, (f"# repetition groups of one run; every group is a run directory\n"
+                                  f"reps_per_task = {reps_per_task}\n\n[run]\n" + to_toml(config)).encode())
+
+
+def read_manifest(out: Path) -> tuple[RunConfig, int]:
+    import sys
+
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+    data = tomllib.loads((out / MANIFEST).read_text())
+    return from_dict(data["run"], str(out / MANIFEST)), int(data["reps_per_task"])
+
+
+def tasks_of(out: Path) -> tuple[RunConfig, list[Task]]:
+    """The tasks of an existing study directory: a plain run, or groups listed by a manifest."""
+    out = Path(out)
+    if (out / "config.toml").exists():
+        from voxtai.config import load_config
+
+        config = load_config(out / "config.toml")
+        return config, split(config, out, None)
+    if (out / MANIFEST).exists():
+        config, k = read_manifest(out)
+        return config, split(config, out, k)
+    raise VoxtaiError(f"{out}: not a voxtai run directory (no config.toml or {MANIFEST})")
+
+
+def finished(tasks: list[Task]) -> bool:
+    return all((Path(t.out) / "FINISHED").exists() for t in tasks)
+
+
+def generations_done(task: Task) -> int:
+    """Completed generations of a task, from its fitness.csv (0 before the first one)."""
+    path = Path(task.out) / "fitness.csv"
+    if not path.exists():
+        return 0
+    with open(path) as f:
+        lines = sum(1 for _ in f) - 1
+    return max(0, lines // max(1, task.config["reps"]))
+
+
+def launch(tasks: list, options: LaunchOptions, monitor: Callable[[list], None] | None = None,
+           poll_s: float = 0.5, run_local: Callable | None = None, fn: Callable = None) -> list:
+    """Run fn(task) for every task with the chosen launcher (default fn: evolve a run task);
+    `monitor(tasks)` is called while they run. The local launcher runs them one after another in
+    this process, with `run_local` when given (e.g. to show a detailed progress bar)."""
+    fn = fn or run_task
+    if options.launcher == "local":
+        return [(run_local or fn)(t) for t in tasks]
+    if options.launcher == "ray":
+        return _launch_ray(tasks, fn, options, monitor, poll_s)
+    return _launch_slurm(tasks, fn, options, monitor, poll_s)
+
+
+def _launch_ray(tasks, fn, options, monitor, poll_s) -> list:
+    try:
+        import ray
+    except ImportError:
+        raise VoxtaiError("the ray launcher needs Ray: pip install 'voxtai[ray]'") from None
+    address = options.ray_address or os.environ.get("RAY_ADDRESS")
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False,
+                 runtime_env={"env_vars": {"VOXTAI_CPU_THREADS": str(options.cpus_per_task)}})
+    try:
+        remote = ray.remote(num_cpus=options.cpus_per_task, max_retries=RETRIES, retry_exceptions=False)(fn)
+        refs = [remote.remote(t) for t in tasks]
+        pending = list(refs)
+        while pending:
+            _, pending = ray.wait(pending, num_returns=len(pending), timeout=poll_s)
+            if monitor:
+                monitor(tasks)
+        return ray.get(refs)
+    except ray.exceptions.RayTaskError as exc:
+        cause = exc.cause if isinstance(getattr(exc, "cause", None), Exception) else exc
+        raise VoxtaiError(f"a ray task failed: {cause}") from None
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+class _SubmititTask:
+    """A submitit callable that requeues itself on preemption or timeout; the rerun resumes."""
+
+    def __init__(self, fn: Callable):
+        self.fn = fn
+
+    def __call__(self, task):
+        return self.fn(task)
+
+    def checkpoint(self, task):
+        import submitit
+
+        return submitit.helpers.DelayedSubmission(self, task)
+
+
+def _launch_slurm(tasks, fn, options, monitor, poll_s) -> list:
+    try:
+        import submitit
+    except ImportError:
+        raise VoxtaiError("the slurm launcher needs submitit: pip install 'voxtai[slurm]'") from None
+    folder = Path(tasks[0].out).parent / ".submitit"  # every task kind has an `out` path
+    executor = submitit.AutoExecutor(folder=folder, cluster=options.slurm_cluster)
+    params = {"timeout_min": options.slurm_time_min, "slurm_array_parallelism": len(tasks)}
+    if executor.cluster == "slurm":
+        params.update({"slurm_partition": options.slurm_partition, "gpus_per_node": options.slurm_gpus,
+                       "cpus_per_task": options.slurm_cpus, "slurm_additional_parameters": {"requeue": True}})
+    executor.update_parameters(**{k: v for k, v in params.items() if v is not None})
+    jobs = executor.map_array(_SubmititTask(fn), tasks)
+    results = []
+    for job, task in zip(jobs, tasks):
+        for attempt in range(RETRIES + 1):
+            while not job.done():
+                if monitor:
+                    monitor(tasks)
+                time.sleep(poll_s)
+            try:
+                results.append(job.result())
+                break
+            except Exception as exc:  # a dead or failed job: resubmit, it resumes from its checkpoint
+                if attempt == RETRIES:
+                    raise VoxtaiError(f"{task.out}: job failed {RETRIES + 1} times ({exc})") from None
+                job = executor.submit(_SubmititTask(fn), task)
+    if monitor:
+        monitor(tasks)
+    return results
+
+
+@dataclass
+class TransferTask:
+    """One slice [first, last) of a transfer study's sources, written to its own part file."""
+
+    out: str  # part CSV
+    runs: list[str]
+    generations: list[int] | None
+    distances: list[int]
+    neighbours: int
+    shots: tuple[int, ...]
+    seed: int
+    first: int
+    last: int
+
+
+def run_transfer_task(task: TransferTask) -> str:
+    """Evaluate the slice (idempotent: an existing part file is kept)."""
+    from voxtai.transfer import load_sources, transfer_study, write_rows
+
+    out = Path(task.out)
+    if out.exists():
+        return task.out
+    sources = [s for run in task.runs for s in load_sources(Path(run), task.generations)]
+    rows = transfer_study(sources[task.first:task.last], task.distances, task.neighbours, task.shots, task.seed,
+                          first_index=task.first)
+    write_rows(out, rows)
+    return task.out
+
+
+def split_transfer(runs: list[Path], generations, distances, neighbours, shots, seed, out: Path,
+                   sources_per_task: int | None) -> list[TransferTask]:
+    from voxtai.transfer import load_sources
+
+    n = sum(len(load_sources(Path(r), generations)) for r in runs)
+    size = sources_per_task or max(n, 1)
+    return [TransferTask(str(out / "parts" / f"sources{a:04d}.csv"), [str(r) for r in runs], generations,
+                         list(distances), neighbours, tuple(shots), seed, a, min(a + size, n))
+            for a in range(0, n, size)]
