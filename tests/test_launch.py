@@ -1,0 +1,107 @@
+"""Launchers: the same files whatever runs the repetition groups (real local Ray cluster, submitit)."""
+
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from voxtai.config import RunConfig
+from voxtai.launch import LaunchOptions, finished, launch, split, tasks_of, write_manifest
+
+CONFIG = RunConfig(reps=4, generations=4, seed=2, episode_steps=30, save_every=2, checkpoint_every=1)
+
+
+def _study(out: Path, options: LaunchOptions, monitor=None):
+    write_manifest(out, CONFIG, options.reps_per_task)
+    tasks = split(CONFIG, out, options.reps_per_task)
+    launch(tasks, options, monitor, poll_s=0.1)
+    return tasks
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    out = {}
+    for p in sorted(root.rglob("*")):
+        rel = str(p.relative_to(root))
+        if p.is_file() and not rel.startswith(".submitit") and p.name not in ("checkpoint.pkl", ".worker.pid"):
+            out[rel] = p.read_bytes() if p.suffix != ".npz" else {k: v.tobytes() for k, v in np.load(p).items()}
+    return out
+
+
+@pytest.fixture(scope="module")
+def local_study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("local") / "study"
+    _study(out, LaunchOptions(reps_per_task=2))
+    return out
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    ray = pytest.importorskip("ray")
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"VOXTAI_CPU_THREADS": "1"}})
+    yield ray
+    ray.shutdown()
+
+
+def test_grouping_keeps_repetitions_identical(local_study, tmp_path):
+    whole = tmp_path / "whole"
+    launch(split(CONFIG, whole, None), LaunchOptions())
+    import csv
+
+    rows = lambda p: sorted((r["rep"], r["gen"], r["best"]) for r in csv.DictReader(open(p)))  # noqa: E731
+    grouped = rows(local_study / "reps000-001" / "fitness.csv") + rows(local_study / "reps002-003" / "fitness.csv")
+    assert sorted(grouped) == rows(whole / "fitness.csv")
+    config, tasks = tasks_of(local_study)
+    assert config == CONFIG and finished(tasks) and len(tasks) == 2
+
+
+def test_ray_two_tasks_equal_local_launcher(local_study, ray_cluster, tmp_path):
+    out = tmp_path / "ray"
+    _study(out, LaunchOptions(launcher="ray", reps_per_task=2))
+    assert _files(out) == _files(local_study)
+
+
+def test_killed_ray_worker_is_retried_and_resumes_identically(local_study, ray_cluster, tmp_path):
+    out = tmp_path / "killed"
+    killed = []
+
+    def assassin():
+        deadline = time.time() + 120
+        target = out / "reps000-001"
+        while time.time() < deadline and not killed:
+            pid_file, fitness = target / ".worker.pid", target / "fitness.csv"
+            if pid_file.exists() and fitness.exists() and len(fitness.read_text().splitlines()) >= 1 + 2 * 2:
+                if not (target / "FINISHED").exists():
+                    os.kill(int(pid_file.read_text()), signal.SIGKILL)
+                    killed.append(True)
+                return
+            time.sleep(0.02)
+
+    thread = threading.Thread(target=assassin)
+    thread.start()
+    _study(out, LaunchOptions(launcher="ray", reps_per_task=2))
+    thread.join()
+    assert killed, "the worker finished before it could be killed"
+    assert _files(out) == _files(local_study)
+    launch(split(CONFIG, out, 2), LaunchOptions(launcher="ray", reps_per_task=2))  # finished: nothing to do
+    assert _files(out) == _files(local_study)
+
+
+def test_submitit_local_executor_for_the_slurm_path(local_study, tmp_path):
+    pytest.importorskip("submitit")
+    out = tmp_path / "slurm"
+    _study(out, LaunchOptions(launcher="slurm", reps_per_task=2, slurm_cluster="local", slurm_time_min=10))
+    assert _files(out) == _files(local_study)
+
+
+def test_launcher_errors():
+    from voxtai.errors import VoxtaiError
+
+    with pytest.raises(VoxtaiError, match="unknown launcher"):
+        LaunchOptions(launcher="k8s")
+    with pytest.raises(VoxtaiError, match="reps-per-task"):
+        LaunchOptions(reps_per_task=0)
