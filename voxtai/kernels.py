@@ -157,23 +157,34 @@ def robot_voxel(b, v, P: tmpl, U: tmpl, vox_points: tmpl, vox_flags: tmpl):
 
 
 @ti.func
-def add_contact(C: tmpl, i, f):
+def add_contact(C: tmpl, i, f, times):
     if i >= 0:
-        C[i, 0] += f[0]
-        C[i, 1] += f[1]
+        for _ in range(times):
+            C[i, 0] += f[0]
+            C[i, 1] += f[1]
 
 
 @ti.func
-def penetrate(C: tmpl, mc: tmpl, mu: tmpl, mids: tmpl, mflags: tmpl, fc: tmpl, fu: tmpl, fids: tmpl,
-              fflags: tmpl):
-    """R(M->F): push M's corners that lie inside voxel F out through F's nearest surface side.
+def penetrate(C: tmpl, times, mc: tmpl, mu: tmpl, mids: tmpl, mflags: tmpl, fc: tmpl, fu: tmpl,
+              fids: tmpl, fflags: tmpl, f_lo, f_hi):
+    """R(M->F), its forces added `times` times: push M's corners that lie inside voxel F (box
+    f_lo..f_hi) out through F's nearest surface side.
 
     Ids < 0 mark terrain points: they take no force and have zero velocity."""
     for j in range(4):  # corners TL, TR, BR, BL
         p = row(mc, j)
         pid = mids[j]
+        # Taichi's `and` evaluates both sides, so the cheap rejections are nested ifs: a corner of
+        # F is skipped, and inside() can only hold within F's box or on F's TL-BR line (gamma = 0).
         shared = pid >= 0 and (pid == fids[0] or pid == fids[1] or pid == fids[2] or pid == fids[3])
-        if not shared and inside(p, fc):
+        candidate = not shared
+        if candidate:
+            candidate = f_lo[0] <= p[0] and p[0] <= f_hi[0] and f_lo[1] <= p[1] and p[1] <= f_hi[1]
+            if not candidate:
+                candidate = cross(row(fc, 2) - p, row(fc, 0) - p) == 0
+        if candidate:
+            candidate = inside(p, fc)
+        if candidate:
             # The corner's two incident sides in M: side j starts at corner j, side j-1 ends there.
             s1a, s1b = side_slots(mflags, j)
             s2a, s2b = side_slots(mflags, (j + 3) % 4)
@@ -211,12 +222,12 @@ def penetrate(C: tmpl, mc: tmpl, mu: tmpl, mids: tmpl, mflags: tmpl, fc: tmpl, f
                 n_len = length(normal)
                 friction = tau * FRICTION_GAIN * (-1.0) * DYNAMIC_FRICTION * n_len * ti.tanh(
                     q / (DYNAMIC_FRICTION * n_len))
-                add_contact(C, pid, normal + damp_p)
-                add_contact(C, fids[sa], -(normal / 2 + damp_a / 2))
-                add_contact(C, fids[se], -(normal / 2 + damp_e / 2))
-                add_contact(C, pid, friction)
-                add_contact(C, fids[sa], -(friction / 2))
-                add_contact(C, fids[se], -(friction / 2))
+                add_contact(C, pid, normal + damp_p, times)
+                add_contact(C, fids[sa], -(normal / 2 + damp_a / 2), times)
+                add_contact(C, fids[se], -(normal / 2 + damp_e / 2), times)
+                add_contact(C, pid, friction, times)
+                add_contact(C, fids[sa], -(friction / 2), times)
+                add_contact(C, fids[se], -(friction / 2), times)
 
 
 @ti.func
@@ -224,9 +235,9 @@ def contacts(b, P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, 
              vox_flags: tmpl, vox_info: tmpl):
     """Contact forces C from P and vel_true U; returns the instability count (spec §3.6, §4).
 
-    As in EvoGym, a touching pair of robot surface voxels runs R(X->Y) and R(Y->X) twice (EvoGym
-    visits both ordered pairs; here both visits happen when X < Y meets Y), and a touching
-    robot-terrain pair runs once each way. Only the summation order differs from EvoGym's tree
+    As in EvoGym, a touching pair of robot surface voxels contributes R(X->Y) and R(Y->X) twice
+    (EvoGym visits both ordered pairs; here X < Y computes each once and adds it twice), and a
+    touching robot-terrain pair once each way. Only the summation order differs from EvoGym's tree
     traversal (spec §4), which matters at the level of round-off.
     """
     for i in range(n):
@@ -268,20 +279,25 @@ def contacts(b, P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, 
                 touching = (ti.cast(g, float) * H <= x_hi[0] and x_lo[0] <= ti.cast(g + 1, float) * H
                             and 0.0 <= x_hi[1] and x_lo[1] <= H)
             if touching:
+                times = 1
+                y_lo = ti.Vector([0.0, 0.0])
+                y_hi = ti.Vector([H, H])
                 if iy < n_surf:
+                    times = 2  # EvoGym visits both (X, Y) and (Y, X); each runs R both ways
+                    y_lo = ti.Vector([box[y, 0], box[y, 1]])
+                    y_hi = ti.Vector([box[y, 2], box[y, 3]])
                     if (ti.abs(vox_info[b, x, 0] - vox_info[b, y, 0]) > 1
                             or ti.abs(vox_info[b, x, 1] - vox_info[b, y, 1]) > 1):
                         overlaps += 2  # the check counts ordered pairs
                     yc, yu, yids, yflags = robot_voxel(b, y, P, U, vox_points, vox_flags)
-                    # EvoGym visits (X, Y) and (Y, X): each runs R(X->Y) and R(Y->X).
-                    penetrate(C, xc, xu, xids, xflags, yc, yu, yids, yflags)
-                    penetrate(C, yc, yu, yids, yflags, xc, xu, xids, xflags)
                 else:
                     yc, yflags = ground_voxel(g_lo + iy - n_surf)
                     yu = ti.Matrix.zero(float, 4, 2)
                     yids = ti.Vector([-1, -1, -1, -1])
-                penetrate(C, xc, xu, xids, xflags, yc, yu, yids, yflags)
-                penetrate(C, yc, yu, yids, yflags, xc, xu, xids, xflags)
+                    y_lo = ti.Vector([yc[0, 0], yc[2, 1]])
+                    y_hi = ti.Vector([yc[1, 0], yc[0, 1]])
+                penetrate(C, times, xc, xu, xids, xflags, yc, yu, yids, yflags, y_lo, y_hi)
+                penetrate(C, times, yc, yu, yids, yflags, xc, xu, xids, xflags, x_lo, x_hi)
     return overlaps
 
 
@@ -365,8 +381,8 @@ def com_x(P: tmpl, n):
 
 
 @ti.kernel
-def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(), max_edges: ti.template(),
-            max_voxels: ti.template(), actions: arr, pos: arr, vel: arr, vel_true: arr,
+def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
+            max_edges: ti.template(), max_voxels: ti.template(), actions: arr, pos: arr, vel: arr, vel_true: arr,
             pos_last: arr, status: arr, metrics: arr, n_points: arr, n_edges: arr, n_voxels: arr,
             n_surface: arr, edge_ends: arr, edge_k: arr, edge_l0: arr, edge_act: arr,
             vox_points: arr, vox_edges: arr, vox_flags: arr, vox_info: arr):
@@ -425,7 +441,8 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(), m
                     unstable = False
                     for _s in range(SUBSTEPS):
                         if not unstable:
-                            overlaps = contacts(b, P, U, C, box, surface, n_surf, n, nv, vox_points, vox_flags, vox_info)
+                            overlaps = contacts(b, P, U, C, box, surface, n_surf, n, nv, vox_points,
+                                                vox_flags, vox_info)
                             for e in range(ne):  # rest lengths converge towards the goals
                                 d = length(row(P, edge_ends[b, e, 0]) - row(P, edge_ends[b, e, 1]))
                                 rest[e] = d + (goal[e] - d) * REST_CONVERGENCE
