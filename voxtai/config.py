@@ -128,15 +128,19 @@ def from_dict(data: dict[str, Any], source: str = "config") -> RunConfig:
     return RunConfig(**values).validate()
 
 
-def load_config(path: Path) -> RunConfig:
+def read_toml(path: Path, what: str = "config") -> dict[str, Any]:
+    """A TOML file as a dict, or a one-line error naming the file."""
     path = Path(path)
     if not path.exists():
-        raise VoxtaiError(f"{path}: no such config file")
+        raise VoxtaiError(f"{path}: no such {what} file")
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise VoxtaiError(f"{path}: not valid TOML ({exc})") from None
-    return from_dict(data, str(path))
+
+
+def load_config(path: Path) -> RunConfig:
+    return from_dict(read_toml(path), str(path))
 
 
 def to_toml(config: RunConfig) -> str:

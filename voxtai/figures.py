@@ -42,6 +42,14 @@ def _curves(ax, curves: dict[str, np.ndarray], title: str) -> None:
     ax.legend(loc="lower right", fontsize=8)
 
 
+def _boxes(ax, data: list, names: list[str]) -> None:
+    parts = ax.boxplot(data, patch_artist=True)
+    for patch, c in zip(parts["boxes"], names):
+        patch.set_facecolor(COLOURS[c])
+        patch.set_alpha(0.5)
+    ax.set_xticks(range(1, len(names) + 1), names)
+
+
 def fig3(runs: list[RunData], out: Path) -> list[Path]:
     curves = by_controller(runs, "coopt")
     if not curves:
@@ -50,11 +58,7 @@ def fig3(runs: list[RunData], out: Path) -> list[Path]:
     _curves(ax, curves, "Co-optimisation: best fitness (mean, 95 % bootstrap CI)")
     inset = ax.inset_axes([0.08, 0.55, 0.3, 0.38])
     present = [c for c in CONTROLLERS if c in curves]
-    parts = inset.boxplot([curves[c][:, -1] for c in present], patch_artist=True)
-    for patch, c in zip(parts["boxes"], present):
-        patch.set_facecolor(COLOURS[c])
-        patch.set_alpha(0.5)
-    inset.set_xticks(range(1, len(present) + 1), present, fontsize=7)
+    _boxes(inset, [curves[c][:, -1] for c in present], present)
     inset.set_title("champions", fontsize=7)
     inset.tick_params(labelsize=6)
     return _save(fig, out, "fig3_coopt")
@@ -145,11 +149,7 @@ def fig10(runs: list[RunData], out: Path) -> list[Path]:
     fig, axes = plt.subplots(1, 2, figsize=(7, 3.5))
     for ax, which, title in ((axes[0], 0, "(a) champion lineages"), (axes[1], 1, "(b) whole populations")):
         data = [shares[c][which] for c in present]
-        parts = ax.boxplot(data, patch_artist=True)
-        for patch, c in zip(parts["boxes"], present):
-            patch.set_facecolor(COLOURS[c])
-            patch.set_alpha(0.5)
-        ax.set_xticks(range(1, len(present) + 1), present)
+        _boxes(ax, data, present)
         p = ranksum_p(*data) if len(data) == 2 else float("nan")
         ax.set_title(f"{title}\nrank-sum p = {p:.3g}" if np.isfinite(p) else title)
         ax.set_ylabel("BODY share of successful mutations")

@@ -108,13 +108,9 @@ def write_manifest(out: Path, config: RunConfig, reps_per_task: int) -> None:
 
 
 def read_manifest(out: Path) -> tuple[RunConfig, int]:
-    import sys
+    from voxtai.config import read_toml
 
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover
-        import tomli as tomllib
-    data = tomllib.loads((out / MANIFEST).read_text())
+    data = read_toml(out / MANIFEST, "launch manifest")
     return from_dict(data["run"], str(out / MANIFEST)), int(data["reps_per_task"])
 
 

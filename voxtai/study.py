@@ -10,18 +10,12 @@ and skips finished ones, so an interrupted study resumes where it stopped.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from voxtai.config import RunConfig, from_dict
+from voxtai.config import RunConfig, from_dict, read_toml
 from voxtai.errors import VoxtaiError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 SECTIONS = ("controllers", "coopt", "fixed", "joint", "transfer")
 TRANSFER_KEYS = {"distances": [1, 2, 3, 4, 5], "neighbours": 20, "generations": [], "seed": 0}
@@ -36,12 +30,7 @@ class StudyPlan:
 
 def load_study(path: Path) -> StudyPlan:
     path = Path(path)
-    if not path.exists():
-        raise VoxtaiError(f"{path}: no such study file")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise VoxtaiError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "study")
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
         raise VoxtaiError(f"{path}: unknown key(s) {', '.join(unknown)}; known: {', '.join(SECTIONS)}")
