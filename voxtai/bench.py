@@ -56,22 +56,26 @@ def _peak_memory_mb(arch: str) -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def run_voxtai(batch: int, steps: int, precision: str, arch: str) -> BenchResult:
+def run_voxtai(batch: int, steps: int, precision: str, arch: str, repeats: int = 3) -> BenchResult:
+    """Median rate over `repeats` timings of `steps` steps each (this kind of VM jitters by tens of %)."""
     sim = BatchSim(bench_bodies(batch), arch=arch, precision=precision)
     start = time.perf_counter()
     sim.step(sine_schedule(sim, 0))
     if arch == "cuda":
         torch.cuda.synchronize()
     first_call = time.perf_counter() - start
-    done_before = int(sim.steps.sum())
-    start = time.perf_counter()
-    for t in range(1, steps + 1):
-        sim.step(sine_schedule(sim, t))
-    if arch == "cuda":
-        torch.cuda.synchronize()
-    elapsed = time.perf_counter() - start
-    robot_steps = int(sim.steps.sum()) - done_before  # robots that ended early stop counting
-    return BenchResult(batch, precision, arch, robot_steps / elapsed, first_call, _peak_memory_mb(arch))
+    rates, t = [], 1
+    for _ in range(repeats):
+        done_before = int(sim.steps.sum())
+        start = time.perf_counter()
+        for _ in range(steps):
+            sim.step(sine_schedule(sim, t))
+            t += 1
+        if arch == "cuda":
+            torch.cuda.synchronize()
+        elapsed = time.perf_counter() - start
+        rates.append((int(sim.steps.sum()) - done_before) / elapsed)  # ended robots stop counting
+    return BenchResult(batch, precision, arch, float(np.median(rates)), first_call, _peak_memory_mb(arch))
 
 
 def run_evogym(python: str, n_bodies: int, steps: int) -> float:
