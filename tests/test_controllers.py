@@ -86,3 +86,27 @@ def test_policy_is_batch_invariant_bit_for_bit():
     full = Policy.of(arch, genomes)(x)
     for i in np.random.default_rng(0).choice(300, 20, replace=False):
         assert torch.equal(Policy.of(arch, genomes[i:i + 1])(x[i:i + 1])[0], full[i])
+
+
+def test_bridge_buckets_match_full_rows():
+    from voxtai.body import named_body
+    from voxtai.bridge import Bridge
+    from voxtai.mutation import random_body
+    from voxtai.observations import cell_features, modular_observation, time_input
+    from voxtai.sim import BatchSim
+
+    rng = np.random.default_rng(0)
+    bodies = [named_body("block"), random_body(rng), named_body("worm"), random_body(rng)]
+    sim = BatchSim(bodies)
+    sim.step(torch.full((4, sim.max_actuators), 1.3, dtype=torch.float64), 8)
+    arch = Architecture("modular")
+    genomes = init_genomes(arch, 4, torch.Generator().manual_seed(9))
+    bridge = Bridge(sim, arch, genomes)
+    assert sorted(size for _, size, *_ in bridge.groups) == [8, 16, 25]  # small, worm (10), block (25)
+    act, _ = bridge()
+    layout = bridge.layout
+    full = Policy.of(arch, genomes).actions(
+        modular_observation(cell_features(sim, layout), time_input(sim), layout), layout.actuator_cells,
+        sim.max_actuators)
+    for r, n in enumerate(sim.n_actuators):
+        assert torch.allclose(act[r, :n], full[r, :n], rtol=0, atol=1e-14)

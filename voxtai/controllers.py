@@ -116,13 +116,17 @@ class Policy:
         b2 = torch.nn.functional.pad(b2, (0, pad)).unsqueeze(1)
         return cls(arch, w1t, b1.unsqueeze(1).contiguous(), w2t, b2)
 
+    def subset(self, robots: torch.Tensor) -> "Policy":
+        """The weights of some robots only (a copy, made once per episode)."""
+        return Policy(self.arch, self.w1t[robots], self.b1[robots], self.w2t[robots], self.b2[robots])
+
     def __call__(self, inputs: torch.Tensor) -> torch.Tensor:
         """sigmoid(MLP(inputs)) per robot: (B, rows, 208) -> (B, rows, outputs)."""
         rows = inputs.shape[1]
         if rows < MIN_BLAS_DIM:
             inputs = torch.nn.functional.pad(inputs, (0, 0, 0, MIN_BLAS_DIM - rows))
-        hidden = torch.relu(torch.bmm(inputs, self.w1t) + self.b1)
-        out = torch.sigmoid(torch.bmm(hidden, self.w2t) + self.b2)
+        hidden = torch.baddbmm(self.b1, inputs, self.w1t).relu_()
+        out = torch.baddbmm(self.b2, hidden, self.w2t).sigmoid_()
         return out[:, :rows, : self.arch.outputs]
 
     def actions(self, observation: torch.Tensor, actuator_cells: torch.Tensor, n_actions: int) -> torch.Tensor:

@@ -17,10 +17,9 @@ from typing import Callable
 import numpy as np
 import torch
 
-from voxtai.controllers import Architecture, Policy
+from voxtai.bridge import Bridge
+from voxtai.controllers import Architecture
 from voxtai.errors import VoxtaiError
-from voxtai.observations import (ROW_WIDTH, CellLayout, cell_features, global_observation,
-                                 modular_observation, time_input)
 from voxtai.sim import BatchSim
 
 FITNESS_KINDS = ("paper", "code")
@@ -75,23 +74,14 @@ def run_episodes(sim: BatchSim, arch: Architecture, genomes: torch.Tensor, confi
     """Drive `sim` (fresh from reset) with one genome per robot; returns (query_times, bridge_s).
 
     `after_query(sim)` (e.g. a recorder) runs after each held action block."""
-    layout = CellLayout.of(sim)
-    policy = Policy.of(arch, genomes.to(device=sim.backend.device, dtype=sim.backend.dtype).contiguous())
+    to_actions = Bridge(sim, arch, genomes, config.volume_bug)
     queries = -(-config.steps // config.action_repeat)
-    rows = layout.modular_rows if arch.kind == "modular" else layout.global_rows
-    buffer = torch.empty((*rows.shape[:2], ROW_WIDTH), dtype=sim.backend.dtype, device=sim.backend.device)
     times, bridge = [], 0.0
     for q in range(queries):
         if bool(sim.done.all()):
             break
         start = time.perf_counter()
-        blocks = cell_features(sim, layout, config.volume_bug)
-        clock = time_input(sim)
-        if arch.kind == "modular":
-            obs = modular_observation(blocks, clock, layout, buffer)
-        else:
-            obs = global_observation(blocks, clock, layout, buffer)
-        act = policy.actions(obs, layout.actuator_cells, sim.max_actuators)
+        act, clock = to_actions()
         _synchronize(sim)
         bridge += time.perf_counter() - start
         times.append(int(clock[0, 0]))

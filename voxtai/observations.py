@@ -105,7 +105,7 @@ def time_input(sim: BatchSim) -> torch.Tensor:
     return (sim.steps % TIME_PERIOD).to(sim.backend.dtype).unsqueeze(-1)
 
 
-def _table(blocks: torch.Tensor, time: torch.Tensor, layout: CellLayout) -> torch.Tensor:
+def block_table(blocks: torch.Tensor, time: torch.Tensor, layout: CellLayout) -> torch.Tensor:
     """(B * (padded cells + 1), 8): every robot's padded grid of cell blocks, then its time block."""
     b = blocks.shape[0]
     rows, cols = layout.shape
@@ -118,7 +118,7 @@ def _table(blocks: torch.Tensor, time: torch.Tensor, layout: CellLayout) -> torc
     return torch.cat([grid.view(b, -1, CELL_FEATURES), clock], dim=1).view(-1, CELL_FEATURES)
 
 
-def _rows(table: torch.Tensor, index: torch.Tensor, out: torch.Tensor | None) -> torch.Tensor:
+def gather_rows(table: torch.Tensor, index: torch.Tensor, out: torch.Tensor | None) -> torch.Tensor:
     """One gather of 8-number blocks; `out` (reused across queries) spares a large allocation."""
     flat = index.reshape(-1)
     if out is None:
@@ -130,10 +130,10 @@ def _rows(table: torch.Tensor, index: torch.Tensor, out: torch.Tensor | None) ->
 def global_observation(blocks: torch.Tensor, time: torch.Tensor, layout: CellLayout,
                        out: torch.Tensor | None = None) -> torch.Tensor:
     """(B, 208): the 201 global inputs, then zeros."""
-    return _rows(_table(blocks, time, layout), layout.global_rows, out)[:, 0]
+    return gather_rows(block_table(blocks, time, layout), layout.global_rows, out)[:, 0]
 
 
 def modular_observation(blocks: torch.Tensor, time: torch.Tensor, layout: CellLayout,
                         out: torch.Tensor | None = None) -> torch.Tensor:
     """(B, cells, 208): every actuator's 201 inputs, then zeros; rows past a robot's actuators are padding."""
-    return _rows(_table(blocks, time, layout), layout.modular_rows, out)
+    return gather_rows(block_table(blocks, time, layout), layout.modular_rows, out)

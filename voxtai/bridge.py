@@ -1,0 +1,59 @@
+"""The torch bridge: simulator state -> observations -> controllers -> actions, once per query.
+
+Everything stays on the simulator's device; the simulator's tensors are read in place. For the
+modular controller each robot gets as many observation rows as the smallest bucket (8, 16, or all
+25 cells) that holds its actuators, and robots of a bucket share one batched matmul. A robot's
+bucket depends only on its own body, so its actions still do not depend on the rest of the batch,
+while small bodies (the common case early in evolution) cost a third of a full 25-row pass.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from voxtai.controllers import ACTION_OFFSET, MIN_BLAS_DIM, Architecture, Policy
+from voxtai.observations import (ROW_WIDTH, CellLayout, block_table, cell_features, gather_rows,
+                                 global_observation, time_input)
+from voxtai.sim import BatchSim
+
+ROW_BUCKETS = (MIN_BLAS_DIM, 2 * MIN_BLAS_DIM)
+
+
+class Bridge:
+    def __init__(self, sim: BatchSim, arch: Architecture, genomes: torch.Tensor, volume_bug: bool = False):
+        dev, dt = sim.backend.device, sim.backend.dtype
+        self.sim, self.arch, self.volume_bug = sim, arch, volume_bug
+        self.layout = CellLayout.of(sim)
+        self.policy = Policy.of(arch, genomes.to(device=dev, dtype=dt).contiguous())
+        cells = self.layout.actuator_cells.shape[1]
+        if arch.kind == "global":
+            self.buffer = torch.empty((sim.batch_size, 1, ROW_WIDTH), dtype=dt, device=dev)
+            return
+        counts = self.layout.actuator_mask.sum(dim=1)
+        sizes = sorted({b for b in ROW_BUCKETS if b < cells} | {cells})
+        bucket = torch.full_like(counts, cells)
+        for size in reversed(sizes):
+            bucket = torch.where(counts <= size, size, bucket)
+        self.groups = []
+        for size in sizes:
+            robots = torch.nonzero(bucket == size).flatten()
+            if len(robots):
+                rows = self.layout.modular_rows[robots, :size]
+                self.groups.append((robots, size, self.policy.subset(robots), rows,
+                                    torch.empty((len(robots), size, ROW_WIDTH), dtype=dt, device=dev)))
+
+    def __call__(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(actions (B, max_actuators), time input (B, 1)) for the simulator's current state."""
+        sim, layout = self.sim, self.layout
+        blocks = cell_features(sim, layout, self.volume_bug)
+        clock = time_input(sim)
+        if self.arch.kind == "global":
+            obs = global_observation(blocks, clock, layout, self.buffer)
+            return self.policy.actions(obs, layout.actuator_cells, sim.max_actuators), clock
+        table = block_table(blocks, clock, layout)
+        act = torch.ones((sim.batch_size, sim.max_actuators), dtype=blocks.dtype, device=blocks.device)
+        for robots, size, policy, rows, buffer in self.groups:
+            ratio = policy(gather_rows(table, rows, buffer))[:, :, 0]  # row j = actuator j
+            width = min(size, sim.max_actuators)
+            act[robots, :width] = ACTION_OFFSET + ratio[:, :width]
+        return act, clock
