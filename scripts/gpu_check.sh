@@ -13,8 +13,9 @@ fi
 py="${PYTHON:-python3}"
 if ! "$py" -c "import taichi" >/dev/null 2>&1; then
   if compgen -G ".whl/*.whl" >/dev/null; then
-    "$py" -m pip install -q --no-index --no-deps --no-compile --target /tmp/voxtai-site .whl/*.whl
-    export PYTHONPATH="/tmp/voxtai-site${PYTHONPATH:+:$PYTHONPATH}"
+    site="$(mktemp -d)"
+    "$py" -m pip install -q --no-index --no-deps --no-compile --target "$site" .whl/*.whl
+    export PYTHONPATH="$site${PYTHONPATH:+:$PYTHONPATH}"
   else
     "$py" -m pip install -q "taichi>=1.7,<1.8"
   fi
