@@ -28,10 +28,6 @@ class RunData:
             return "coopt"
         return f"fixed:{c.bodies[0]}" if len(c.bodies) == 1 else "joint"
 
-    @property
-    def champions(self) -> np.ndarray:
-        return self.best[:, -1]
-
 
 def load_run(path: Path) -> RunData:
     path = Path(path)
