@@ -50,12 +50,19 @@ def _boxes(ax, data: list, names: list[str]) -> None:
     ax.set_xticks(range(1, len(names) + 1), names)
 
 
-def fig3(runs: list[RunData], out: Path) -> list[Path]:
-    curves = by_controller(runs, "coopt")
+def _one_panel(runs: list[RunData], group: str, title: str):
+    curves = by_controller(runs, group)
     if not curves:
-        return []
+        return None, None, curves
     fig, ax = plt.subplots(figsize=(6, 4))
-    _curves(ax, curves, "Co-optimisation: best fitness (mean, 95 % bootstrap CI)")
+    _curves(ax, curves, title)
+    return fig, ax, curves
+
+
+def fig3(runs: list[RunData], out: Path) -> list[Path]:
+    fig, ax, curves = _one_panel(runs, "coopt", "Co-optimisation: best fitness (mean, 95 % bootstrap CI)")
+    if fig is None:
+        return []
     inset = ax.inset_axes([0.08, 0.55, 0.3, 0.38])
     present = [c for c in CONTROLLERS if c in curves]
     _boxes(inset, [curves[c][:, -1] for c in present], present)
@@ -77,12 +84,8 @@ def fig6(runs: list[RunData], out: Path) -> list[Path]:
 
 
 def fig7(runs: list[RunData], out: Path) -> list[Path]:
-    curves = by_controller(runs, "joint")
-    if not curves:
-        return []
-    fig, ax = plt.subplots(figsize=(6, 4))
-    _curves(ax, curves, "Joint training on four bodies: min-over-bodies fitness")
-    return _save(fig, out, "fig7_joint")
+    fig, _, _ = _one_panel(runs, "joint", "Joint training on four bodies: min-over-bodies fitness")
+    return [] if fig is None else _save(fig, out, "fig7_joint")
 
 
 def _transfer_panels(groups: dict, names: list[str], out: Path, stem: str, title: str) -> list[Path]:
