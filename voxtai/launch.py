@@ -100,7 +100,7 @@ MANIFEST = "launch.toml"
 
 def write_manifest(out: Path, config: RunConfig, reps_per_task: int) -> None:
     from voxtai.config import to_toml
-    from voxtai.runner import atomic_write
+    from voxtai.files import atomic_write
 
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / MANIFEST, (f"# repetition groups of one run; every group is a run directory\n"

@@ -19,6 +19,7 @@ import torch
 
 from voxtai.body import validate_body
 from voxtai.errors import VoxtaiError
+from voxtai.files import atomic_write, npz_bytes
 from voxtai.mesh import VOXEL_SIZE
 from voxtai.sim import BatchSim
 
@@ -187,7 +188,4 @@ def parity(case: Case, ours: Trajectory) -> Parity | None:
 
 
 def save_trajectory(path: Path, ours: Trajectory) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, pos=ours.pos, vel=ours.vel, reward=ours.reward, done=ours.done)
-    tmp.replace(path)
+    atomic_write(path, npz_bytes(pos=ours.pos, vel=ours.vel, reward=ours.reward, done=ours.done))

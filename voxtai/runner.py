@@ -18,8 +18,6 @@ A run killed at any point and resumed with --resume ends with files identical to
 from __future__ import annotations
 
 import csv
-import io
-import os
 import pickle
 import time
 from dataclasses import asdict
@@ -32,26 +30,12 @@ from voxtai.body import body_to_string
 from voxtai.config import RunConfig, from_dict, to_toml
 from voxtai.errors import VoxtaiError
 from voxtai.evolution import Evolution, Member, Repetition
+from voxtai.files import atomic_write, npz_bytes
 
 FITNESS_HEADER = ["rep", "gen", "best", "mean", "median"]
 GENEALOGY_HEADER = ["rep", "gen", "id", "parent", "mutation", "fitness", "parent_fitness", "survived",
                     "body", "body_fitness"]
 LOGS = ("fitness.csv", "genealogy.csv")
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def _npz_bytes(**arrays) -> bytes:
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    return buf.getvalue()
 
 
 def _fmt(x: float) -> str:
@@ -121,7 +105,7 @@ class Run:
 
     def _save_member(self, path: Path, m: Member, generation: int, rep: int) -> None:
         bodies = np.stack([m.body]) if m.body is not None else np.stack(self.evolution.fixed_bodies)
-        atomic_write(path, _npz_bytes(genome=m.genome.double().numpy(), bodies=bodies, fitness=m.fitness,
+        atomic_write(path, npz_bytes(genome=m.genome.double().numpy(), bodies=bodies, fitness=m.fitness,
                                       body_fitness=np.array(m.body_fitness), id=m.id, generation=generation,
                                       rep=rep, controller=self.config.controller))
 
@@ -184,7 +168,7 @@ class Run:
         for rep in reps:
             m = rep.members
             bodies = ([x.body for x in m] if self.evolution.evolves_bodies else self.evolution.fixed_bodies)
-            atomic_write(self.out / "final" / f"rep{rep.index:03d}.npz", _npz_bytes(
+            atomic_write(self.out / "final" / f"rep{rep.index:03d}.npz", npz_bytes(
                 genomes=np.stack([x.genome.double().numpy() for x in m]), bodies=np.stack(bodies),
                 fitness=np.array([x.fitness for x in m]), ages=np.array([x.age for x in m]),
                 ids=np.array([x.id for x in m]), controller=cfg.controller))

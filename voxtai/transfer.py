@@ -14,6 +14,7 @@ All evaluations of a study go through as few simulator batches as memory allows.
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -25,6 +26,7 @@ from voxtai.body import body_to_string
 from voxtai.config import RunConfig, load_config
 from voxtai.episodes import EpisodeConfig, Individual, evaluate
 from voxtai.errors import VoxtaiError
+from voxtai.files import atomic_write
 from voxtai.mutation import mutate_body, mutate_controllers
 
 ONE_SHOT_CHILDREN = 16
@@ -171,23 +173,20 @@ def transfer_study(sources: list[Source], distances: list[int], count: int = 20,
 
 def merge_parts(parts: list[Path], path: Path) -> None:
     """Concatenate part files (in order) into one table, atomically."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", newline="") as out:
-        for i, part in enumerate(parts):
-            lines = Path(part).read_text().splitlines(keepends=True)
-            out.writelines(lines if i == 0 else lines[1:])
-    tmp.replace(path)
+    lines: list[str] = []
+    for i, part in enumerate(parts):
+        rows = Path(part).read_text().splitlines(keepends=True)
+        lines += rows if i == 0 else rows[1:]
+    atomic_write(path, "".join(lines).encode())
 
 
 def write_rows(path: Path, rows: list[dict]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=CSV_HEADER)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
-    tmp.replace(path)
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=CSV_HEADER)
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+    atomic_write(path, buf.getvalue().encode())
 
 
 def summary(rows: list[dict]) -> dict[tuple[str, int], tuple[float, float, int]]:
