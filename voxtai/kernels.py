@@ -142,15 +142,15 @@ def ground_voxel(g):
 
 
 @ti.func
-def robot_voxel(b, v, P: tmpl, U: tmpl, vox_points: tmpl, vox_flags: tmpl):
+def robot_voxel(v, P: tmpl, U: tmpl, VP: tmpl, VF: tmpl):
     c = ti.Matrix.zero(float, 4, 2)
     u = ti.Matrix.zero(float, 4, 2)
     ids = ti.Vector([0, 0, 0, 0])
     flags = ti.Vector([0, 0, 0, 0])
     for j in ti.static(range(4)):
-        i = vox_points[b, v, j]
+        i = VP[v, j]
         ids[j] = i
-        flags[j] = vox_flags[b, v, j]
+        flags[j] = VF[v, j]
         c[j, 0], c[j, 1] = P[i, 0], P[i, 1]
         u[j, 0], u[j, 1] = U[i, 0], U[i, 1]
     return c, u, ids, flags
@@ -231,116 +231,103 @@ def penetrate(C: tmpl, times, mc: tmpl, mu: tmpl, mids: tmpl, mflags: tmpl, fc: 
 
 
 @ti.func
-def contacts(b, P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, nv, vox_points: tmpl,
-             vox_flags: tmpl, vox_info: tmpl):
+def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP: tmpl, VF: tmpl,
+             VRC: tmpl):
     """Contact forces C from P and vel_true U; returns the instability count (spec §3.6, §4).
 
     As in EvoGym, a touching pair of robot surface voxels contributes R(X->Y) and R(Y->X) twice
     (EvoGym visits both ordered pairs; here X < Y computes each once and adds it twice), and a
     touching robot-terrain pair once each way. Only the summation order differs from EvoGym's tree
-    traversal (spec §4), which matters at the level of round-off.
+    traversal (spec §4), which matters at the level of round-off. `box` row ix is the bounding box
+    (x_lo, y_lo, x_hi, y_hi) of surface voxel `surface[ix]`.
     """
     for i in range(n):
         C[i, 0] = 0.0
         C[i, 1] = 0.0
-    for v in range(nv):
+    for ix in range(n_surf):
+        v = surface[ix]
         lo = ti.Vector([1e30, 1e30])
         hi = ti.Vector([-1e30, -1e30])
         for j in ti.static(range(4)):
-            p = row(P, vox_points[b, v, j])
+            p = row(P, VP[v, j])
             lo = ti.min(lo, p)
             hi = ti.max(hi, p)
-        box[v, 0], box[v, 1], box[v, 2], box[v, 3] = lo[0], lo[1], hi[0], hi[1]
+        box[ix, 0], box[ix, 1], box[ix, 2], box[ix, 3] = lo[0], lo[1], hi[0], hi[1]
     overlaps = 0
     for ix in range(n_surf):
         x = surface[ix]
-        xc, xu, xids, xflags = robot_voxel(b, x, P, U, vox_points, vox_flags)
-        yc = ti.Matrix.zero(float, 4, 2)
-        yu = ti.Matrix.zero(float, 4, 2)
-        yids = ti.Vector([-1, -1, -1, -1])
-        yflags = ti.Vector([0, 0, 0, 0])
-        x_lo = ti.Vector([box[x, 0], box[x, 1]])
-        x_hi = ti.Vector([box[x, 2], box[x, 3]])
-        # Terrain voxels that can touch X: a conservative index range, then the exact box test.
-        g_lo = ti.max(ti.cast(ti.floor(x_lo[0] / H), ti.i32) - 1, 0)
-        g_hi = ti.min(ti.cast(ti.floor(x_hi[0] / H), ti.i32) + 1, GROUND_VOXELS - 1)
-        n_terrain = 0
-        if x_lo[1] <= H:
-            n_terrain = ti.max(g_hi - g_lo + 1, 0)
-        for iy in range(ix + 1, n_surf + n_terrain):  # robot pairs once, X < Y
-            touching = False
-            y = 0
-            if iy < n_surf:
+        xc, xu, xids, xflags = robot_voxel(x, P, U, VP, VF)
+        x_lo = ti.Vector([box[ix, 0], box[ix, 1]])
+        x_hi = ti.Vector([box[ix, 2], box[ix, 3]])
+        for iy in range(ix + 1, n_surf):  # robot pairs once, X < Y
+            if box[iy, 0] <= x_hi[0] and x_lo[0] <= box[iy, 2] and box[iy, 1] <= x_hi[1] and x_lo[1] <= box[iy, 3]:
                 y = surface[iy]
-                touching = (box[y, 0] <= x_hi[0] and x_lo[0] <= box[y, 2]
-                            and box[y, 1] <= x_hi[1] and x_lo[1] <= box[y, 3])
-            else:
-                g = g_lo + iy - n_surf
-                touching = (ti.cast(g, float) * H <= x_hi[0] and x_lo[0] <= ti.cast(g + 1, float) * H
-                            and 0.0 <= x_hi[1] and x_lo[1] <= H)
-            if touching:
-                times = 1
-                y_lo = ti.Vector([0.0, 0.0])
-                y_hi = ti.Vector([H, H])
-                if iy < n_surf:
-                    times = 2  # EvoGym visits both (X, Y) and (Y, X); each runs R both ways
-                    y_lo = ti.Vector([box[y, 0], box[y, 1]])
-                    y_hi = ti.Vector([box[y, 2], box[y, 3]])
-                    if (ti.abs(vox_info[b, x, 0] - vox_info[b, y, 0]) > 1
-                            or ti.abs(vox_info[b, x, 1] - vox_info[b, y, 1]) > 1):
-                        overlaps += 2  # the check counts ordered pairs
-                    yc, yu, yids, yflags = robot_voxel(b, y, P, U, vox_points, vox_flags)
-                else:
-                    yc, yflags = ground_voxel(g_lo + iy - n_surf)
+                y_lo = ti.Vector([box[iy, 0], box[iy, 1]])
+                y_hi = ti.Vector([box[iy, 2], box[iy, 3]])
+                if ti.abs(VRC[x, 0] - VRC[y, 0]) > 1 or ti.abs(VRC[x, 1] - VRC[y, 1]) > 1:
+                    overlaps += 2  # the check counts ordered pairs
+                yc, yu, yids, yflags = robot_voxel(y, P, U, VP, VF)
+                # EvoGym visits both (X, Y) and (Y, X); each runs R both ways
+                penetrate(C, 2, xc, xu, xids, xflags, yc, yu, yids, yflags, y_lo, y_hi)
+                penetrate(C, 2, yc, yu, yids, yflags, xc, xu, xids, xflags, x_lo, x_hi)
+        if x_lo[1] <= H:
+            # Terrain voxels that can touch X: a conservative index range, then the exact box test.
+            g_lo = ti.max(ti.cast(ti.floor(x_lo[0] / H), ti.i32) - 1, 0)
+            g_hi = ti.min(ti.cast(ti.floor(x_hi[0] / H), ti.i32) + 1, GROUND_VOXELS - 1)
+            for g in range(g_lo, g_hi + 1):
+                if (ti.cast(g, float) * H <= x_hi[0] and x_lo[0] <= ti.cast(g + 1, float) * H
+                        and 0.0 <= x_hi[1] and x_lo[1] <= H):
+                    yc, yflags = ground_voxel(g)
                     yu = ti.Matrix.zero(float, 4, 2)
                     yids = ti.Vector([-1, -1, -1, -1])
                     y_lo = ti.Vector([yc[0, 0], yc[2, 1]])
                     y_hi = ti.Vector([yc[1, 0], yc[0, 1]])
-                penetrate(C, times, xc, xu, xids, xflags, yc, yu, yids, yflags, y_lo, y_hi)
-                penetrate(C, times, yc, yu, yids, yflags, xc, xu, xids, xflags, x_lo, x_hi)
+                    penetrate(C, 1, xc, xu, xids, xflags, yc, yu, yids, yflags, y_lo, y_hi)
+                    penetrate(C, 1, yc, yu, yids, yflags, xc, xu, xids, xflags, x_lo, x_hi)
     return overlaps
 
 
 @ti.func
-def stage_forces(b, SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, spring: tmpl, n, ne, edge_ends: tmpl,
-                 edge_k: tmpl, rest: tmpl):
+def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, spring: tmpl, n, ne, EA: tmpl, EB: tmpl,
+                 EK: tmpl, rest: tmpl):
     """F(stage P, stage V) in EvoGym's order: springs (every edge's first end, then every
-    edge's second end), drag, gravity, contacts, the y<0 plane."""
+    edge's second end), drag, gravity, contacts, the y<0 plane.
+
+    The spring loop has no scatter, so it vectorises; the scatters that follow keep the order."""
+    for e in range(ne):
+        u = row(SP, EA[e]) - row(SP, EB[e])
+        d = length(u)
+        set_row(spring, e, (d - rest[e]) * EK[e] / d * u)
     for i in range(n):
         F[i, 0] = 0.0
         F[i, 1] = 0.0
     for e in range(ne):
-        ia, ib = edge_ends[b, e, 0], edge_ends[b, e, 1]
-        u = row(SP, ia) - row(SP, ib)
-        d = length(u)
-        su = (d - rest[e]) * edge_k[b, e] / d * u
-        set_row(spring, e, su)
-        set_row(F, ia, row(F, ia) + (-su))
+        ia = EA[e]
+        set_row(F, ia, row(F, ia) + (-row(spring, e)))
     for e in range(ne):
-        ib = edge_ends[b, e, 1]
+        ib = EB[e]
         set_row(F, ib, row(F, ib) + row(spring, e))
     for i in range(n):
         f = row(F, i)
-        pv = row(SV, i)
-        pp = row(SP, i)
-        f += pv * (-DRAG)
+        f += row(SV, i) * (-DRAG)
         f[1] += 1.0 * (-GRAVITY)
         f += row(C, i)
-        if pp[1] < 0:  # the y < 0 plane beyond the track
-            normal = pp[1] * (-K_GROUND_PLANE)
-            f[1] += normal
-            f[0] += -2.0 * (normal * ti.tanh((pv[0] * normal) * 0.2))
         set_row(F, i, f)
+    for i in range(n):  # the y < 0 plane beyond the track (its tanh would stop the loop above vectorising)
+        if SP[i, 1] < 0:
+            normal = SP[i, 1] * (-K_GROUND_PLANE)
+            F[i, 1] += normal
+            F[i, 0] += -2.0 * (normal * ti.tanh((SV[i, 0] * normal) * 0.2))
 
 
 @ti.func
-def edge_limits(b, P: tmpl, corr: tmpl, ne, nv, edge_ends: tmpl, edge_l0: tmpl, vox_edges: tmpl,
-                vox_info: tmpl):
-    """Position projection (spec §3.5): +-25 % on all edges (Jacobi), then +-3 % on rigid sides."""
+def edge_limits(P: tmpl, corr: tmpl, ne, EA: tmpl, EB: tmpl, EL0: tmpl, rigid: tmpl, n_rigid):
+    """Position projection (spec §3.5): +-25 % on all edges (Jacobi), then +-3 % on the rigid
+    voxels' sides (Gauss-Seidel, voxel by voxel, sides top, right, bottom, left)."""
     for e in range(ne):
-        u = row(P, edge_ends[b, e, 0]) - row(P, edge_ends[b, e, 1])
+        u = row(P, EA[e]) - row(P, EB[e])
         d = length(u)
-        l0 = edge_l0[b, e]
+        l0 = EL0[e]
         r = d / l0
         c = ti.Vector([0.0, 0.0])
         if r > 1.25:
@@ -349,27 +336,25 @@ def edge_limits(b, P: tmpl, corr: tmpl, ne, nv, edge_ends: tmpl, edge_l0: tmpl, 
             c = u * ((d - 0.75 * l0) / (d * 2.0))
         set_row(corr, e, c)
     for e in range(ne):
-        ia = edge_ends[b, e, 0]
+        ia = EA[e]
         set_row(P, ia, row(P, ia) - row(corr, e) * 0.8)
     for e in range(ne):
-        ib = edge_ends[b, e, 1]
+        ib = EB[e]
         set_row(P, ib, row(P, ib) + row(corr, e) * 0.8)
-    for v in range(nv):
-        if vox_info[b, v, 2] == RIGID:
-            for s in range(4):
-                e = vox_edges[b, v, s]
-                ia, ib = edge_ends[b, e, 0], edge_ends[b, e, 1]
-                u = row(P, ia) - row(P, ib)
-                d = length(u)
-                l0 = edge_l0[b, e]
-                r = d / l0
-                c = ti.Vector([0.0, 0.0])
-                if r >= 1.03:
-                    c = u * ((d - 1.03 * l0) / (d * 2.0))
-                elif r <= 0.97:
-                    c = u * ((d - 0.97 * l0) / (d * 2.0))
-                set_row(P, ia, row(P, ia) - c * 0.5)
-                set_row(P, ib, row(P, ib) + c * 0.5)
+    for j in range(n_rigid):
+        e = rigid[j]
+        ia, ib = EA[e], EB[e]
+        u = row(P, ia) - row(P, ib)
+        d = length(u)
+        l0 = EL0[e]
+        r = d / l0
+        c = ti.Vector([0.0, 0.0])
+        if r >= 1.03:
+            c = u * ((d - 1.03 * l0) / (d * 2.0))
+        elif r <= 0.97:
+            c = u * ((d - 0.97 * l0) / (d * 2.0))
+        set_row(P, ia, row(P, ia) - c * 0.5)
+        set_row(P, ib, row(P, ib) + c * 0.5)
 
 
 @ti.func
@@ -395,6 +380,33 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
         b = task // spread
         if task % spread == 0 and status[b, DONE] == 0:
             n, ne, nv = n_points[b], n_edges[b], n_voxels[b]
+            # The robot's topology, copied once per call so the substep loops index local arrays.
+            EA = ti.Vector.zero(ti.i32, max_edges)
+            EB = ti.Vector.zero(ti.i32, max_edges)
+            EK = ti.Vector.zero(float, max_edges)
+            EL0 = ti.Vector.zero(float, max_edges)
+            VP = ti.Matrix.zero(ti.i32, max_voxels, 4)
+            VF = ti.Matrix.zero(ti.i32, max_voxels, 4)
+            VRC = ti.Matrix.zero(ti.i32, max_voxels, 2)
+            rigid = ti.Vector.zero(ti.i32, 4 * max_voxels)  # rigid voxels' sides, in projection order
+            surface = ti.Vector.zero(ti.i32, max_voxels)  # indices of the surface voxels
+            for e in range(ne):
+                EA[e], EB[e] = edge_ends[b, e, 0], edge_ends[b, e, 1]
+                EK[e], EL0[e] = edge_k[b, e], edge_l0[b, e]
+            n_surf = 0
+            n_rigid = 0
+            for v in range(nv):
+                for j in ti.static(range(4)):
+                    VP[v, j] = vox_points[b, v, j]
+                    VF[v, j] = vox_flags[b, v, j]
+                VRC[v, 0], VRC[v, 1] = vox_info[b, v, 0], vox_info[b, v, 1]
+                if (VF[v, 0] | VF[v, 1] | VF[v, 2] | VF[v, 3]) & 1:
+                    surface[n_surf] = v
+                    n_surf += 1
+                if vox_info[b, v, 2] == RIGID:
+                    for s in ti.static(range(4)):
+                        rigid[n_rigid] = vox_edges[b, v, s]
+                        n_rigid += 1
             P = ti.Matrix.zero(float, max_points, 2)
             V = ti.Matrix.zero(float, max_points, 2)
             U = ti.Matrix.zero(float, max_points, 2)
@@ -411,12 +423,6 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
             rest = ti.Vector.zero(float, max_edges)
             corr = ti.Matrix.zero(float, max_edges, 2)
             box = ti.Matrix.zero(float, max_voxels, 4)
-            surface = ti.Vector.zero(ti.i32, max_voxels)  # indices of the surface voxels
-            n_surf = 0
-            for v in range(nv):
-                if (vox_flags[b, v, 0] | vox_flags[b, v, 1] | vox_flags[b, v, 2] | vox_flags[b, v, 3]) & 1:
-                    surface[n_surf] = v
-                    n_surf += 1
             for i in range(n):
                 for k in ti.static(range(2)):
                     P[i, k] = pos[b, i, k]
@@ -425,7 +431,7 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                     Q[i, k] = pos_last[b, i, k]
             for e in range(ne):  # actuator goals (spec §3.3)
                 a0 = edge_act[b, e, 0]
-                g = edge_l0[b, e]
+                g = EL0[e]
                 if a0 >= 0:
                     total = 0.0 + ti.min(ti.max(actions[b, a0], ACTION_MIN), ACTION_MAX)
                     count = 1
@@ -433,7 +439,7 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                     if a1 >= 0:
                         total += ti.min(ti.max(actions[b, a1], ACTION_MIN), ACTION_MAX)
                         count = 2
-                    g = total * (edge_l0[b, e] / count)
+                    g = total * (EL0[e] / count)
                 goal[e] = g
             for _ in range(n_steps):
                 if status[b, DONE] == 0:
@@ -441,10 +447,9 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                     unstable = False
                     for _s in range(SUBSTEPS):
                         if not unstable:
-                            overlaps = contacts(b, P, U, C, box, surface, n_surf, n, nv, vox_points,
-                                                vox_flags, vox_info)
+                            overlaps = contacts(P, U, C, box, surface, n_surf, n, VP, VF, VRC)
                             for e in range(ne):  # rest lengths converge towards the goals
-                                d = length(row(P, edge_ends[b, e, 0]) - row(P, edge_ends[b, e, 1]))
+                                d = length(row(P, EA[e]) - row(P, EB[e]))
                                 rest[e] = d + (goal[e] - d) * REST_CONVERGENCE
                             for i in range(n):
                                 for k in ti.static(range(2)):
@@ -453,7 +458,7 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                                     SP[i, k] = P[i, k]
                                     SV[i, k] = V[i, k]
                             for stage in range(4):  # RK4; a runtime loop keeps one copy of the forces
-                                stage_forces(b, SP, SV, F, C, corr, n, ne, edge_ends, edge_k, rest)
+                                stage_forces(SP, SV, F, C, corr, n, ne, EA, EB, EK, rest)
                                 weight = 2.0
                                 if stage == 0 or stage == 3:
                                     weight = 1.0
@@ -476,7 +481,7 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                                 for k in ti.static(range(2)):
                                     P[i, k] = P0[i, k] + AP[i, k] / 6.0
                                     V[i, k] = V0[i, k] + AV[i, k] / 6.0
-                            edge_limits(b, P, corr, ne, nv, edge_ends, edge_l0, vox_edges, vox_info)
+                            edge_limits(P, corr, ne, EA, EB, EL0, rigid, n_rigid)
                             for i in range(n):
                                 for k in ti.static(range(2)):
                                     U[i, k] = (P[i, k] - Q[i, k]) / DT
