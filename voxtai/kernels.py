@@ -288,25 +288,30 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
 
 
 @ti.func
-def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, spring: tmpl, n, ne, EA: tmpl, EB: tmpl,
+def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne, EA: tmpl, EB: tmpl,
                  EK: tmpl, rest: tmpl):
     """F(stage P, stage V) in EvoGym's order: springs (every edge's first end, then every
     edge's second end), drag, gravity, contacts, the y<0 plane.
 
-    The spring loop has no scatter, so it vectorises; the scatters that follow keep the order."""
+    The spring loop has no scatter and writes its x and y parts to separate arrays (SX, SY), so
+    it vectorises; the scatters that follow keep the order."""
     for e in range(ne):
         u = row(SP, EA[e]) - row(SP, EB[e])
         d = length(u)
-        set_row(spring, e, (d - rest[e]) * EK[e] / d * u)
+        su = (d - rest[e]) * EK[e] / d * u
+        SX[e] = su[0]
+        SY[e] = su[1]
     for i in range(n):
         F[i, 0] = 0.0
         F[i, 1] = 0.0
     for e in range(ne):
         ia = EA[e]
-        set_row(F, ia, row(F, ia) + (-row(spring, e)))
+        F[ia, 0] += -SX[e]
+        F[ia, 1] += -SY[e]
     for e in range(ne):
         ib = EB[e]
-        set_row(F, ib, row(F, ib) + row(spring, e))
+        F[ib, 0] += SX[e]
+        F[ib, 1] += SY[e]
     for i in range(n):
         f = row(F, i)
         f += row(SV, i) * (-DRAG)
@@ -321,7 +326,7 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, spring: tmpl, n, ne, EA: 
 
 
 @ti.func
-def edge_limits(P: tmpl, corr: tmpl, ne, EA: tmpl, EB: tmpl, EL0: tmpl, rigid: tmpl, n_rigid):
+def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, ne, EA: tmpl, EB: tmpl, EL0: tmpl, rigid: tmpl, n_rigid):
     """Position projection (spec §3.5): +-25 % on all edges (Jacobi), then +-3 % on the rigid
     voxels' sides (Gauss-Seidel, voxel by voxel, sides top, right, bottom, left)."""
     for e in range(ne):
@@ -334,13 +339,16 @@ def edge_limits(P: tmpl, corr: tmpl, ne, EA: tmpl, EB: tmpl, EL0: tmpl, rigid: t
             c = u * ((d - 1.25 * l0) / (d * 2.0))
         elif r < 0.75:
             c = u * ((d - 0.75 * l0) / (d * 2.0))
-        set_row(corr, e, c)
+        CX[e] = c[0]
+        CY[e] = c[1]
     for e in range(ne):
         ia = EA[e]
-        set_row(P, ia, row(P, ia) - row(corr, e) * 0.8)
+        P[ia, 0] -= CX[e] * 0.8
+        P[ia, 1] -= CY[e] * 0.8
     for e in range(ne):
         ib = EB[e]
-        set_row(P, ib, row(P, ib) + row(corr, e) * 0.8)
+        P[ib, 0] += CX[e] * 0.8
+        P[ib, 1] += CY[e] * 0.8
     for j in range(n_rigid):
         e = rigid[j]
         ia, ib = EA[e], EB[e]
@@ -421,7 +429,8 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
             C = ti.Matrix.zero(float, max_points, 2)
             goal = ti.Vector.zero(float, max_edges)
             rest = ti.Vector.zero(float, max_edges)
-            corr = ti.Matrix.zero(float, max_edges, 2)
+            EX = ti.Vector.zero(float, max_edges)  # per-edge spring force or limit correction
+            EY = ti.Vector.zero(float, max_edges)
             box = ti.Matrix.zero(float, max_voxels, 4)
             for i in range(n):
                 for k in ti.static(range(2)):
@@ -458,7 +467,7 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                                     SP[i, k] = P[i, k]
                                     SV[i, k] = V[i, k]
                             for stage in range(4):  # RK4; a runtime loop keeps one copy of the forces
-                                stage_forces(SP, SV, F, C, corr, n, ne, EA, EB, EK, rest)
+                                stage_forces(SP, SV, F, C, EX, EY, n, ne, EA, EB, EK, rest)
                                 weight = 2.0
                                 if stage == 0 or stage == 3:
                                     weight = 1.0
@@ -481,7 +490,7 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                                 for k in ti.static(range(2)):
                                     P[i, k] = P0[i, k] + AP[i, k] / 6.0
                                     V[i, k] = V0[i, k] + AV[i, k] / 6.0
-                            edge_limits(P, corr, ne, EA, EB, EL0, rigid, n_rigid)
+                            edge_limits(P, EX, EY, ne, EA, EB, EL0, rigid, n_rigid)
                             for i in range(n):
                                 for k in ti.static(range(2)):
                                     U[i, k] = (P[i, k] - Q[i, k]) / DT
