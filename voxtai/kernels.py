@@ -77,9 +77,15 @@ def row(m: tmpl, i):
 
 
 @ti.func
-def set_row(m: tmpl, i, v):
-    m[i, 0] = v[0]
-    m[i, 1] = v[1]
+def point(m: tmpl, i):
+    """Point i of a flat per-point array (x0, y0, x1, y1, ...)."""
+    return ti.Vector([m[2 * i], m[2 * i + 1]])
+
+
+@ti.func
+def set_point(m: tmpl, i, v):
+    m[2 * i] = v[0]
+    m[2 * i + 1] = v[1]
 
 
 @ti.func
@@ -151,8 +157,8 @@ def robot_voxel(v, P: tmpl, U: tmpl, VP: tmpl, VF: tmpl):
         i = VP[v, j]
         ids[j] = i
         flags[j] = VF[v, j]
-        c[j, 0], c[j, 1] = P[i, 0], P[i, 1]
-        u[j, 0], u[j, 1] = U[i, 0], U[i, 1]
+        c[j, 0], c[j, 1] = P[2 * i], P[2 * i + 1]
+        u[j, 0], u[j, 1] = U[2 * i], U[2 * i + 1]
     return c, u, ids, flags
 
 
@@ -160,8 +166,8 @@ def robot_voxel(v, P: tmpl, U: tmpl, VP: tmpl, VF: tmpl):
 def add_contact(C: tmpl, i, f, times):
     if i >= 0:
         for _ in range(times):
-            C[i, 0] += f[0]
-            C[i, 1] += f[1]
+            C[2 * i] += f[0]
+            C[2 * i + 1] += f[1]
 
 
 @ti.func
@@ -241,15 +247,14 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
     traversal (spec §4), which matters at the level of round-off. `box` row ix is the bounding box
     (x_lo, y_lo, x_hi, y_hi) of surface voxel `surface[ix]`.
     """
-    for i in range(n):
-        C[i, 0] = 0.0
-        C[i, 1] = 0.0
+    for j in range(2 * n):
+        C[j] = 0.0
     for ix in range(n_surf):
         v = surface[ix]
         lo = ti.Vector([1e30, 1e30])
         hi = ti.Vector([-1e30, -1e30])
         for j in ti.static(range(4)):
-            p = row(P, VP[v, j])
+            p = point(P, VP[v, j])
             lo = ti.min(lo, p)
             hi = ti.max(hi, p)
         box[ix, 0], box[ix, 1], box[ix, 2], box[ix, 3] = lo[0], lo[1], hi[0], hi[1]
@@ -289,40 +294,42 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
 
 @ti.func
 def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne, EA: tmpl, EB: tmpl,
-                 EK: tmpl, rest: tmpl):
+                 EK: tmpl, rest: tmpl, goal: tmpl, first: ti.template()):
     """F(stage P, stage V) in EvoGym's order: springs (every edge's first end, then every
     edge's second end), drag, gravity, contacts, the y<0 plane.
 
     The spring loop has no scatter and writes its x and y parts to separate arrays (SX, SY), so
-    it vectorises; the scatters that follow keep the order."""
+    it vectorises; the scatters that follow keep the order. In the first RK4 stage the stage
+    positions are the substep's positions, so the same edge lengths also move the rest lengths
+    towards the actuator goals (spec §3.3) before the springs use them."""
     for e in range(ne):
-        u = row(SP, EA[e]) - row(SP, EB[e])
+        u = point(SP, EA[e]) - point(SP, EB[e])
         d = length(u)
+        if ti.static(first):
+            rest[e] = d + (goal[e] - d) * REST_CONVERGENCE
         su = (d - rest[e]) * EK[e] / d * u
         SX[e] = su[0]
         SY[e] = su[1]
-    for i in range(n):
-        F[i, 0] = 0.0
-        F[i, 1] = 0.0
+    for j in range(2 * n):
+        F[j] = 0.0
     for e in range(ne):
         ia = EA[e]
-        F[ia, 0] += -SX[e]
-        F[ia, 1] += -SY[e]
+        F[2 * ia] += -SX[e]
+        F[2 * ia + 1] += -SY[e]
     for e in range(ne):
         ib = EB[e]
-        F[ib, 0] += SX[e]
-        F[ib, 1] += SY[e]
-    for i in range(n):
-        f = row(F, i)
-        f += row(SV, i) * (-DRAG)
-        f[1] += 1.0 * (-GRAVITY)
-        f += row(C, i)
-        set_row(F, i, f)
+        F[2 * ib] += SX[e]
+        F[2 * ib + 1] += SY[e]
+    for j in range(2 * n):
+        f = F[j] + SV[j] * (-DRAG)
+        if j % 2 == 1:
+            f += 1.0 * (-GRAVITY)
+        F[j] = f + C[j]
     for i in range(n):  # the y < 0 plane beyond the track (its tanh would stop the loop above vectorising)
-        if SP[i, 1] < 0:
-            normal = SP[i, 1] * (-K_GROUND_PLANE)
-            F[i, 1] += normal
-            F[i, 0] += -2.0 * (normal * ti.tanh((SV[i, 0] * normal) * 0.2))
+        if SP[2 * i + 1] < 0:
+            normal = SP[2 * i + 1] * (-K_GROUND_PLANE)
+            F[2 * i + 1] += normal
+            F[2 * i] += -2.0 * (normal * ti.tanh((SV[2 * i] * normal) * 0.2))
 
 
 @ti.func
@@ -330,7 +337,7 @@ def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, ne, EA: tmpl, EB: tmpl, EL0: tmpl, 
     """Position projection (spec §3.5): +-25 % on all edges (Jacobi), then +-3 % on the rigid
     voxels' sides (Gauss-Seidel, voxel by voxel, sides top, right, bottom, left)."""
     for e in range(ne):
-        u = row(P, EA[e]) - row(P, EB[e])
+        u = point(P, EA[e]) - point(P, EB[e])
         d = length(u)
         l0 = EL0[e]
         r = d / l0
@@ -343,16 +350,16 @@ def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, ne, EA: tmpl, EB: tmpl, EL0: tmpl, 
         CY[e] = c[1]
     for e in range(ne):
         ia = EA[e]
-        P[ia, 0] -= CX[e] * 0.8
-        P[ia, 1] -= CY[e] * 0.8
+        P[2 * ia] -= CX[e] * 0.8
+        P[2 * ia + 1] -= CY[e] * 0.8
     for e in range(ne):
         ib = EB[e]
-        P[ib, 0] += CX[e] * 0.8
-        P[ib, 1] += CY[e] * 0.8
+        P[2 * ib] += CX[e] * 0.8
+        P[2 * ib + 1] += CY[e] * 0.8
     for j in range(n_rigid):
         e = rigid[j]
         ia, ib = EA[e], EB[e]
-        u = row(P, ia) - row(P, ib)
+        u = point(P, ia) - point(P, ib)
         d = length(u)
         l0 = EL0[e]
         r = d / l0
@@ -361,15 +368,15 @@ def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, ne, EA: tmpl, EB: tmpl, EL0: tmpl, 
             c = u * ((d - 1.03 * l0) / (d * 2.0))
         elif r <= 0.97:
             c = u * ((d - 0.97 * l0) / (d * 2.0))
-        set_row(P, ia, row(P, ia) - c * 0.5)
-        set_row(P, ib, row(P, ib) + c * 0.5)
+        set_point(P, ia, point(P, ia) - c * 0.5)
+        set_point(P, ib, point(P, ib) + c * 0.5)
 
 
 @ti.func
 def com_x(P: tmpl, n):
     total = 0.0
     for i in range(n):
-        total += P[i, 0]
+        total += P[2 * i]
     return total / n
 
 
@@ -415,18 +422,18 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                     for s in ti.static(range(4)):
                         rigid[n_rigid] = vox_edges[b, v, s]
                         n_rigid += 1
-            P = ti.Matrix.zero(float, max_points, 2)
-            V = ti.Matrix.zero(float, max_points, 2)
-            U = ti.Matrix.zero(float, max_points, 2)
-            Q = ti.Matrix.zero(float, max_points, 2)
-            P0 = ti.Matrix.zero(float, max_points, 2)
-            V0 = ti.Matrix.zero(float, max_points, 2)
-            SP = ti.Matrix.zero(float, max_points, 2)
-            SV = ti.Matrix.zero(float, max_points, 2)
-            AP = ti.Matrix.zero(float, max_points, 2)
-            AV = ti.Matrix.zero(float, max_points, 2)
-            F = ti.Matrix.zero(float, max_points, 2)
-            C = ti.Matrix.zero(float, max_points, 2)
+            P = ti.Vector.zero(float, 2 * max_points)
+            V = ti.Vector.zero(float, 2 * max_points)
+            U = ti.Vector.zero(float, 2 * max_points)
+            Q = ti.Vector.zero(float, 2 * max_points)
+            P0 = ti.Vector.zero(float, 2 * max_points)
+            V0 = ti.Vector.zero(float, 2 * max_points)
+            SP = ti.Vector.zero(float, 2 * max_points)
+            SV = ti.Vector.zero(float, 2 * max_points)
+            AP = ti.Vector.zero(float, 2 * max_points)
+            AV = ti.Vector.zero(float, 2 * max_points)
+            F = ti.Vector.zero(float, 2 * max_points)
+            C = ti.Vector.zero(float, 2 * max_points)
             goal = ti.Vector.zero(float, max_edges)
             rest = ti.Vector.zero(float, max_edges)
             EX = ti.Vector.zero(float, max_edges)  # per-edge spring force or limit correction
@@ -434,10 +441,10 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
             box = ti.Matrix.zero(float, max_voxels, 4)
             for i in range(n):
                 for k in ti.static(range(2)):
-                    P[i, k] = pos[b, i, k]
-                    V[i, k] = vel[b, i, k]
-                    U[i, k] = vel_true[b, i, k]
-                    Q[i, k] = pos_last[b, i, k]
+                    P[2 * i + k] = pos[b, i, k]
+                    V[2 * i + k] = vel[b, i, k]
+                    U[2 * i + k] = vel_true[b, i, k]
+                    Q[2 * i + k] = pos_last[b, i, k]
             for e in range(ne):  # actuator goals (spec §3.3)
                 a0 = edge_act[b, e, 0]
                 g = EL0[e]
@@ -457,44 +464,33 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                     for _s in range(SUBSTEPS):
                         if not unstable:
                             overlaps = contacts(P, U, C, box, surface, n_surf, n, VP, VF, VRC)
-                            for e in range(ne):  # rest lengths converge towards the goals
-                                d = length(row(P, EA[e]) - row(P, EB[e]))
-                                rest[e] = d + (goal[e] - d) * REST_CONVERGENCE
-                            for i in range(n):
-                                for k in ti.static(range(2)):
-                                    P0[i, k] = P[i, k]
-                                    V0[i, k] = V[i, k]
-                                    SP[i, k] = P[i, k]
-                                    SV[i, k] = V[i, k]
-                            for stage in range(4):  # RK4; a runtime loop keeps one copy of the forces
-                                stage_forces(SP, SV, F, C, EX, EY, n, ne, EA, EB, EK, rest)
-                                weight = 2.0
-                                if stage == 0 or stage == 3:
-                                    weight = 1.0
-                                half = 0.5
-                                if stage == 2:
-                                    half = 1.0
-                                for i in range(n):
-                                    for k in ti.static(range(2)):
-                                        kp = SV[i, k] * DT
-                                        kv = F[i, k] / 1.0 * DT
-                                        if stage == 0:
-                                            AP[i, k] = kp
-                                            AV[i, k] = kv
-                                        else:
-                                            AP[i, k] = AP[i, k] + weight * kp
-                                            AV[i, k] = AV[i, k] + weight * kv
-                                        SP[i, k] = P0[i, k] + kp * half
-                                        SV[i, k] = V0[i, k] + kv * half
-                            for i in range(n):
-                                for k in ti.static(range(2)):
-                                    P[i, k] = P0[i, k] + AP[i, k] / 6.0
-                                    V[i, k] = V0[i, k] + AV[i, k] / 6.0
+                            for j in range(2 * n):
+                                P0[j] = P[j]
+                                V0[j] = V[j]
+                                SP[j] = P[j]
+                                SV[j] = V[j]
+                            for stage in ti.static(range(4)):  # RK4
+                                stage_forces(SP, SV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, stage == 0)
+                                weight = 1.0 if stage == 0 or stage == 3 else 2.0
+                                half = 1.0 if stage == 2 else 0.5
+                                for j in range(2 * n):
+                                    kp = SV[j] * DT
+                                    kv = F[j] / 1.0 * DT
+                                    if ti.static(stage == 0):
+                                        AP[j] = kp
+                                        AV[j] = kv
+                                    else:
+                                        AP[j] = AP[j] + weight * kp
+                                        AV[j] = AV[j] + weight * kv
+                                    SP[j] = P0[j] + kp * half
+                                    SV[j] = V0[j] + kv * half
+                            for j in range(2 * n):
+                                P[j] = P0[j] + AP[j] / 6.0
+                                V[j] = V0[j] + AV[j] / 6.0
                             edge_limits(P, EX, EY, ne, EA, EB, EL0, rigid, n_rigid)
-                            for i in range(n):
-                                for k in ti.static(range(2)):
-                                    U[i, k] = (P[i, k] - Q[i, k]) / DT
-                                    Q[i, k] = P[i, k]
+                            for j in range(2 * n):
+                                U[j] = (P[j] - Q[j]) / DT
+                                Q[j] = P[j]
                             unstable = overlaps > n_surface[b]
                     reward = 0.0
                     if unstable:  # EvoGym keeps the last snapshot and ends the episode with -3
@@ -504,10 +500,10 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                     else:
                         for i in range(n):
                             for k in ti.static(range(2)):
-                                pos[b, i, k] = P[i, k]
-                                vel[b, i, k] = V[i, k]
-                                vel_true[b, i, k] = U[i, k]
-                                pos_last[b, i, k] = Q[i, k]
+                                pos[b, i, k] = P[2 * i + k]
+                                vel[b, i, k] = V[2 * i + k]
+                                vel_true[b, i, k] = U[2 * i + k]
+                                pos_last[b, i, k] = Q[2 * i + k]
                         status[b, STEPS] += 1
                         after = com_x(P, n)
                         reward = after - before
