@@ -32,9 +32,11 @@ class BenchResult:
     batch: int
     precision: str
     arch: str
-    robot_steps_per_s: float
+    robot_steps_per_s: float  # median over rounds
     first_call_s: float  # compile, or load from the offline cache
     peak_memory_mb: float
+    evogym_ratio: float | None = None  # median over rounds of (this round's rate / EvoGym's)
+    evogym_ratio_min: float | None = None
 
 
 def bench_bodies(count: int, seed: int = 0) -> list[np.ndarray]:
@@ -56,26 +58,63 @@ def _peak_memory_mb(arch: str) -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def run_voxtai(batch: int, steps: int, precision: str, arch: str, repeats: int = 3) -> BenchResult:
-    """Median rate over `repeats` timings of `steps` steps each (this kind of VM jitters by tens of %)."""
-    sim = BatchSim(bench_bodies(batch), arch=arch, precision=precision)
-    start = time.perf_counter()
-    sim.step(sine_schedule(sim, 0))
-    if arch == "cuda":
-        torch.cuda.synchronize()
-    first_call = time.perf_counter() - start
-    rates, t = [], 1
-    for _ in range(repeats):
-        done_before = int(sim.steps.sum())
+class _Timed:
+    """One benchmark batch: its simulator and the time step of its action schedule."""
+
+    def __init__(self, batch: int, precision: str, arch: str):
+        self.sim = BatchSim(bench_bodies(batch), arch=arch, precision=precision)
+        start = time.perf_counter()
+        self._step(0)
+        self.first_call_s = time.perf_counter() - start
+        self.t = 1
+
+    def _step(self, t: int) -> None:
+        self.sim.step(sine_schedule(self.sim, t))
+        if self.sim.backend.arch == "cuda":
+            torch.cuda.synchronize()
+
+    def rate(self, steps: int) -> float:
+        done_before = int(self.sim.steps.sum())
         start = time.perf_counter()
         for _ in range(steps):
-            sim.step(sine_schedule(sim, t))
-            t += 1
-        if arch == "cuda":
-            torch.cuda.synchronize()
+            self._step(self.t)
+            self.t += 1
         elapsed = time.perf_counter() - start
-        rates.append((int(sim.steps.sum()) - done_before) / elapsed)  # ended robots stop counting
-    return BenchResult(batch, precision, arch, float(np.median(rates)), first_call, _peak_memory_mb(arch))
+        return (int(self.sim.steps.sum()) - done_before) / elapsed  # ended robots stop counting
+
+
+def run_bench(batches: list[int], precisions: list[str], arch: str, steps: int, rounds: int = 3,
+              evogym_python: str | None = None, evogym_bodies: int = 8, evogym_steps: int = 200,
+              on_round=None) -> tuple[list[BenchResult], list[float]]:
+    """Rates of every (precision, batch) in `rounds` rounds; with `evogym_python`, each round
+    first times EvoGym, so each ratio compares measurements taken moments apart (this kind of VM
+    drifts by tens of % within minutes). Returns the results and EvoGym's rate of every round."""
+    results, evogym_rates = [], []
+    for precision in precisions:
+        timed = [_Timed(b, precision, arch) for b in batches]
+        rates = [[] for _ in batches]
+        ratios = [[] for _ in batches]
+        for _ in range(rounds):
+            evogym = run_evogym(evogym_python, evogym_bodies, evogym_steps) if evogym_python else None
+            if evogym is not None:
+                evogym_rates.append(evogym)
+            for i, t in enumerate(timed):
+                rates[i].append(t.rate(steps))
+                if evogym is not None:
+                    ratios[i].append(rates[i][-1] / evogym)
+            if on_round:
+                on_round()
+        for b, t, r, q in zip(batches, timed, rates, ratios):
+            results.append(BenchResult(b, precision, arch, float(np.median(r)), t.first_call_s,
+                                       _peak_memory_mb(arch), float(np.median(q)) if q else None,
+                                       min(q) if q else None))
+        del timed
+    return results, evogym_rates
+
+
+def run_voxtai(batch: int, steps: int, precision: str, arch: str, repeats: int = 3) -> BenchResult:
+    """Median rate over `repeats` timings of `steps` steps each, no EvoGym."""
+    return run_bench([batch], [precision], arch, steps, repeats)[0][0]
 
 
 def run_evogym(python: str, n_bodies: int, steps: int) -> float:

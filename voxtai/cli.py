@@ -79,6 +79,7 @@ def bench(
     precision: List[str] = typer.Option(["f64", "f32"], "--precision"),
     arch: str = ArchOpt,
     steps: int = typer.Option(20, "--steps", help="env steps timed per measurement"),
+    rounds: int = typer.Option(3, "--rounds", help="timing rounds; the table shows medians over rounds"),
     vs_evogym: Optional[str] = typer.Option(None, "--vs-evogym", metavar="PYTHON",
                                             help="a Python with evogym==2.0.0, run on the same bodies"),
     evogym_bodies: int = typer.Option(8, "--evogym-bodies", help="bodies EvoGym runs (same mix)"),
@@ -87,34 +88,39 @@ def bench(
                                   help="full 500-step episodes with controllers (default batch 17 170 1700)"),
     controller: List[str] = typer.Option(["modular", "global"], "--controller", help="with --episodes"),
 ):
-    """Robot-steps/s (1 step = 30 substeps) on a mix of paper and random bodies."""
-    from voxtai.backend import use_backend
-    from voxtai.bench import run_evogym, run_voxtai
+    """Robot-steps/s (1 step = 30 substeps) on a mix of paper and random bodies.
 
-    if any(b < 1 for b in batch) or steps < 1:
-        raise VoxtaiError("--batch and --steps must be positive")
+    With --vs-evogym every round times EvoGym first and then each batch, and the ratio is the
+    median of the rounds' ratios, so machine speed drifting between rounds does not enter it."""
+    from statistics import median
+
+    from voxtai.backend import use_backend
+    from voxtai.bench import run_bench
+
+    if any(b < 1 for b in batch) or steps < 1 or rounds < 1:
+        raise VoxtaiError("--batch, --steps and --rounds must be positive")
     for p in precision:
         use_backend(arch, p)  # validates names and the device before any long run
     if episodes:
         given = [b for b in batch] if batch != [64, 256, 1024, 4096] else [17, 170, 1700]
         return _bench_episodes(given, controller, precision, arch)
-    evogym_rate = None
-    if vs_evogym:
-        with console.status(f"EvoGym: {evogym_bodies} bodies x {evogym_steps} steps"):
-            evogym_rate = run_evogym(vs_evogym, evogym_bodies, evogym_steps)
-        console.print(f"EvoGym 2.0.0, one process: {evogym_rate:,.0f} robot-steps/s")
-    table = Table(title=f"voxtai bench ({arch})")
-    for col in ("batch", "precision", "robot-steps/s", "x EvoGym", "first call s", "peak MB"):
-        table.add_column(col, justify="right")
     with Progress(console=console, transient=True) as progress:
-        task = progress.add_task("benchmarking", total=len(batch) * len(precision))
-        for p in precision:
-            for b in batch:
-                r = run_voxtai(b, steps, p, arch)
-                ratio = f"{r.robot_steps_per_s / evogym_rate:.1f}" if evogym_rate else "-"
-                table.add_row(str(b), p, f"{r.robot_steps_per_s:,.0f}", ratio, f"{r.first_call_s:.2f}",
-                              f"{r.peak_memory_mb:,.0f}")
-                progress.advance(task)
+        what = "rounds (EvoGym, then each batch)" if vs_evogym else "rounds"
+        task = progress.add_task(what, total=rounds * len(precision))
+        results, evogym_rates = run_bench(batch, precision, arch, steps, rounds, vs_evogym, evogym_bodies,
+                                          evogym_steps, on_round=lambda: progress.advance(task))
+    if evogym_rates:
+        console.print(f"EvoGym 2.0.0, one process: median {median(evogym_rates):,.0f} robot-steps/s "
+                      f"over {len(evogym_rates)} timings ({min(evogym_rates):,.0f}-{max(evogym_rates):,.0f})")
+    table = Table(title=f"voxtai bench ({arch}; medians of {rounds} rounds)")
+    columns = ["batch", "precision", "robot-steps/s", "x EvoGym", "lowest x", "first call s", "peak MB"]
+    for col in columns:
+        table.add_column(col, justify="right")
+    for r in results:
+        ratio = f"{r.evogym_ratio:.1f}" if r.evogym_ratio is not None else "-"
+        lowest = f"{r.evogym_ratio_min:.1f}" if r.evogym_ratio_min is not None else "-"
+        table.add_row(str(r.batch), r.precision, f"{r.robot_steps_per_s:,.0f}", ratio, lowest,
+                      f"{r.first_call_s:.2f}", f"{r.peak_memory_mb:,.0f}")
     console.print(table)
 
 
