@@ -41,6 +41,7 @@ ACTION_MIN, ACTION_MAX = 0.6, 1.6
 RIGID = 1
 
 CPU_SPREAD = 512  # see advance()
+FAR_PAIR = 256  # see surface_pairs()
 
 # Robot status and metric columns.
 DONE, STEPS, UNSTABLE, GOAL = range(4)
@@ -172,18 +173,19 @@ def add_contact(C: tmpl, i, f, times):
 
 @ti.func
 def penetrate(C: tmpl, times, mc: tmpl, mu: tmpl, mids: tmpl, mflags: tmpl, fc: tmpl, fu: tmpl,
-              fids: tmpl, fflags: tmpl, f_lo, f_hi):
+              fids: tmpl, fflags: tmpl, f_lo, f_hi, shared):
     """R(M->F), its forces added `times` times: push M's corners that lie inside voxel F (box
-    f_lo..f_hi) out through F's nearest surface side.
+    f_lo..f_hi) out through F's nearest surface side. Bit j of `shared` marks M's corner j as a
+    corner of F too; EvoGym skips those.
 
     Ids < 0 mark terrain points: they take no force and have zero velocity."""
     for j in range(4):  # corners TL, TR, BR, BL
         p = row(mc, j)
         pid = mids[j]
-        # Taichi's `and` evaluates both sides, so the cheap rejections are nested ifs: a corner of
-        # F is skipped, and inside() can only hold within F's box or on F's TL-BR line (gamma = 0).
-        shared = pid >= 0 and (pid == fids[0] or pid == fids[1] or pid == fids[2] or pid == fids[3])
-        candidate = not shared
+        # Taichi's `and` evaluates both sides, so the cheap rejections are nested ifs: a shared
+        # corner is skipped, and inside() can only hold within F's box or on F's TL-BR line
+        # (gamma = 0).
+        candidate = (shared >> j) & 1 == 0
         if candidate:
             candidate = f_lo[0] <= p[0] and p[0] <= f_hi[0] and f_lo[1] <= p[1] and p[1] <= f_hi[1]
             if not candidate:
@@ -237,15 +239,37 @@ def penetrate(C: tmpl, times, mc: tmpl, mu: tmpl, mids: tmpl, mflags: tmpl, fc: 
 
 
 @ti.func
+def surface_pairs(pair_bits: tmpl, surface: tmpl, n_surf, VP: tmpl, VRC: tmpl):
+    """What the topology says about every pair of surface voxels X < Y, in contacts()' order:
+    bits 0-3 X's corners that are Y's too, bits 4-7 Y's corners that are X's, FAR_PAIR when the
+    two are not neighbours (touching them is the self-collision EvoGym counts, spec §4)."""
+    k = 0
+    for ix in range(n_surf):
+        x = surface[ix]
+        for iy in range(ix + 1, n_surf):
+            y = surface[iy]
+            bits = 0
+            for j in ti.static(range(4)):
+                for m in ti.static(range(4)):
+                    if VP[x, j] == VP[y, m]:
+                        bits |= (1 << j) | (1 << (4 + m))
+            if ti.abs(VRC[x, 0] - VRC[y, 0]) > 1 or ti.abs(VRC[x, 1] - VRC[y, 1]) > 1:
+                bits |= FAR_PAIR
+            pair_bits[k] = bits
+            k += 1
+
+
+@ti.func
 def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP: tmpl, VF: tmpl,
-             VRC: tmpl):
+             pair_bits: tmpl):
     """Contact forces C from P and vel_true U; returns the instability count (spec §3.6, §4).
 
     As in EvoGym, a touching pair of robot surface voxels contributes R(X->Y) and R(Y->X) twice
     (EvoGym visits both ordered pairs; here X < Y computes each once and adds it twice), and a
     touching robot-terrain pair once each way. Only the summation order differs from EvoGym's tree
     traversal (spec §4), which matters at the level of round-off. `box` row ix is the bounding box
-    (x_lo, y_lo, x_hi, y_hi) of surface voxel `surface[ix]`.
+    (x_lo, y_lo, x_hi, y_hi) of surface voxel `surface[ix]`; `pair_bits` describes every pair of
+    surface voxels (see surface_pairs).
     """
     for j in range(2 * n):
         C[j] = 0.0
@@ -259,6 +283,7 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
             hi = ti.max(hi, p)
         box[ix, 0], box[ix, 1], box[ix, 2], box[ix, 3] = lo[0], lo[1], hi[0], hi[1]
     overlaps = 0
+    k = 0  # pair index, in the loops' order
     for ix in range(n_surf):
         x = surface[ix]
         xc, xu, xids, xflags = robot_voxel(x, P, U, VP, VF)
@@ -266,15 +291,17 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
         x_hi = ti.Vector([box[ix, 2], box[ix, 3]])
         for iy in range(ix + 1, n_surf):  # robot pairs once, X < Y
             if box[iy, 0] <= x_hi[0] and x_lo[0] <= box[iy, 2] and box[iy, 1] <= x_hi[1] and x_lo[1] <= box[iy, 3]:
+                bits = pair_bits[k]
                 y = surface[iy]
                 y_lo = ti.Vector([box[iy, 0], box[iy, 1]])
                 y_hi = ti.Vector([box[iy, 2], box[iy, 3]])
-                if ti.abs(VRC[x, 0] - VRC[y, 0]) > 1 or ti.abs(VRC[x, 1] - VRC[y, 1]) > 1:
+                if bits & FAR_PAIR:
                     overlaps += 2  # the check counts ordered pairs
                 yc, yu, yids, yflags = robot_voxel(y, P, U, VP, VF)
                 # EvoGym visits both (X, Y) and (Y, X); each runs R both ways
-                penetrate(C, 2, xc, xu, xids, xflags, yc, yu, yids, yflags, y_lo, y_hi)
-                penetrate(C, 2, yc, yu, yids, yflags, xc, xu, xids, xflags, x_lo, x_hi)
+                penetrate(C, 2, xc, xu, xids, xflags, yc, yu, yids, yflags, y_lo, y_hi, bits & 15)
+                penetrate(C, 2, yc, yu, yids, yflags, xc, xu, xids, xflags, x_lo, x_hi, (bits >> 4) & 15)
+            k += 1
         if x_lo[1] <= H:
             # Terrain voxels that can touch X: a conservative index range, then the exact box test.
             g_lo = ti.max(ti.cast(ti.floor(x_lo[0] / H), ti.i32) - 1, 0)
@@ -287,8 +314,8 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
                     yids = ti.Vector([-1, -1, -1, -1])
                     y_lo = ti.Vector([yc[0, 0], yc[2, 1]])
                     y_hi = ti.Vector([yc[1, 0], yc[0, 1]])
-                    penetrate(C, 1, xc, xu, xids, xflags, yc, yu, yids, yflags, y_lo, y_hi)
-                    penetrate(C, 1, yc, yu, yids, yflags, xc, xu, xids, xflags, x_lo, x_hi)
+                    penetrate(C, 1, xc, xu, xids, xflags, yc, yu, yids, yflags, y_lo, y_hi, 0)
+                    penetrate(C, 1, yc, yu, yids, yflags, xc, xu, xids, xflags, x_lo, x_hi, 0)
     return overlaps
 
 
@@ -422,6 +449,8 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                     for s in ti.static(range(4)):
                         rigid[n_rigid] = vox_edges[b, v, s]
                         n_rigid += 1
+            pair_bits = ti.Vector.zero(ti.i32, max_voxels * (max_voxels - 1) // 2)
+            surface_pairs(pair_bits, surface, n_surf, VP, VRC)
             P = ti.Vector.zero(float, 2 * max_points)
             V = ti.Vector.zero(float, 2 * max_points)
             U = ti.Vector.zero(float, 2 * max_points)
@@ -463,7 +492,7 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                     unstable = False
                     for _s in range(SUBSTEPS):
                         if not unstable:
-                            overlaps = contacts(P, U, C, box, surface, n_surf, n, VP, VF, VRC)
+                            overlaps = contacts(P, U, C, box, surface, n_surf, n, VP, VF, pair_bits)
                             for j in range(2 * n):
                                 P0[j] = P[j]
                                 V0[j] = V[j]
