@@ -6,6 +6,11 @@ loaded once into thread-local arrays (registers/stack, sized by the batch's boun
 order (springs in edge order, constraints Jacobi then Gauss-Seidel, contacts in voxel-index
 order), so a robot's trajectory does not depend on what else is in the batch.
 
+Speed on CPU comes from LLVM vectorising the per-edge and per-point loops within one robot: point
+arrays are flat (x0, y0, x1, y1, ...), the topology is copied to local arrays once per call, and
+every loop that computes per-edge values (spring forces, limit corrections) is separate from the
+scatter that adds them to points, which keeps EvoGym's summation order.
+
 Global arrays are torch tensors passed as ndarrays (B robots, padded; `n_*` say what is real):
   points  (B, NP, 2)   pos, vel (RK4 velocity), vel_true (finite difference), pos_last
   edges   (B, NE, 2) i32 ends, (B, NE) k and l0, (B, NE, 2) i32 driving actuators (-1 = none)
