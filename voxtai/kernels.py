@@ -292,41 +292,57 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
     for ix in range(n_surf):
         x = surface[ix]
         xc, xu, xids, xflags = robot_voxel(x, P, U, VP, VF)
+        yc = ti.Matrix.zero(float, 4, 2)
+        yu = ti.Matrix.zero(float, 4, 2)
+        yids = ti.Vector([-1, -1, -1, -1])
+        yflags = ti.Vector([0, 0, 0, 0])
         x_lo = ti.Vector([box[ix, 0], box[ix, 1]])
         x_hi = ti.Vector([box[ix, 2], box[ix, 3]])
-        for iy in range(ix + 1, n_surf):  # robot pairs once, X < Y
-            if box[iy, 0] <= x_hi[0] and x_lo[0] <= box[iy, 2] and box[iy, 1] <= x_hi[1] and x_lo[1] <= box[iy, 3]:
-                bits = pair_bits[k]
-                y = surface[iy]
-                y_lo = ti.Vector([box[iy, 0], box[iy, 1]])
-                y_hi = ti.Vector([box[iy, 2], box[iy, 3]])
-                if bits & FAR_PAIR:
-                    overlaps += 2  # the check counts ordered pairs
-                yc, yu, yids, yflags = robot_voxel(y, P, U, VP, VF)
-                # EvoGym visits both (X, Y) and (Y, X); each runs R both ways
-                penetrate(C, 2, xc, xu, xids, xflags, yc, yu, yids, yflags, y_lo, y_hi, bits & 15)
-                penetrate(C, 2, yc, yu, yids, yflags, xc, xu, xids, xflags, x_lo, x_hi, (bits >> 4) & 15)
-            k += 1
+        # Terrain voxels that can touch X: a conservative index range, then the exact box test.
+        g_lo = ti.max(ti.cast(ti.floor(x_lo[0] / H), ti.i32) - 1, 0)
+        g_hi = ti.min(ti.cast(ti.floor(x_hi[0] / H), ti.i32) + 1, GROUND_VOXELS - 1)
+        n_terrain = 0
         if x_lo[1] <= H:
-            # Terrain voxels that can touch X: a conservative index range, then the exact box test.
-            g_lo = ti.max(ti.cast(ti.floor(x_lo[0] / H), ti.i32) - 1, 0)
-            g_hi = ti.min(ti.cast(ti.floor(x_hi[0] / H), ti.i32) + 1, GROUND_VOXELS - 1)
-            for g in range(g_lo, g_hi + 1):
+            n_terrain = ti.max(g_hi - g_lo + 1, 0)
+        # Robot pairs once (X < Y), then terrain; one loop keeps one inlined copy of penetrate().
+        for iy in range(ix + 1, n_surf + n_terrain):
+            touching = False
+            times = 1
+            shared_x = 0
+            shared_y = 0
+            y_lo = ti.Vector([0.0, 0.0])
+            y_hi = ti.Vector([H, H])
+            if iy < n_surf:
+                if box[iy, 0] <= x_hi[0] and x_lo[0] <= box[iy, 2] and box[iy, 1] <= x_hi[1] and x_lo[1] <= box[iy, 3]:
+                    touching = True
+                    times = 2  # EvoGym visits both (X, Y) and (Y, X); each runs R both ways
+                    bits = pair_bits[k]
+                    shared_x, shared_y = bits & 15, (bits >> 4) & 15
+                    if bits & FAR_PAIR:
+                        overlaps += 2  # the check counts ordered pairs
+                    y_lo = ti.Vector([box[iy, 0], box[iy, 1]])
+                    y_hi = ti.Vector([box[iy, 2], box[iy, 3]])
+                    yc, yu, yids, yflags = robot_voxel(surface[iy], P, U, VP, VF)
+                k += 1
+            else:
+                g = g_lo + iy - n_surf
                 if (ti.cast(g, float) * H <= x_hi[0] and x_lo[0] <= ti.cast(g + 1, float) * H
                         and 0.0 <= x_hi[1] and x_lo[1] <= H):
+                    touching = True
                     yc, yflags = ground_voxel(g)
                     yu = ti.Matrix.zero(float, 4, 2)
                     yids = ti.Vector([-1, -1, -1, -1])
                     y_lo = ti.Vector([yc[0, 0], yc[2, 1]])
                     y_hi = ti.Vector([yc[1, 0], yc[0, 1]])
-                    penetrate(C, 1, xc, xu, xids, xflags, yc, yu, yids, yflags, y_lo, y_hi, 0)
-                    penetrate(C, 1, yc, yu, yids, yflags, xc, xu, xids, xflags, x_lo, x_hi, 0)
+            if touching:
+                penetrate(C, times, xc, xu, xids, xflags, yc, yu, yids, yflags, y_lo, y_hi, shared_x)
+                penetrate(C, times, yc, yu, yids, yflags, xc, xu, xids, xflags, x_lo, x_hi, shared_y)
     return overlaps
 
 
 @ti.func
 def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne, EA: tmpl, EB: tmpl,
-                 EK: tmpl, rest: tmpl, goal: tmpl, first: ti.template()):
+                 EK: tmpl, rest: tmpl, goal: tmpl, first):
     """F(stage P, stage V) in EvoGym's order: springs (every edge's first end, then every
     edge's second end), drag, gravity, contacts, the y<0 plane.
 
@@ -337,7 +353,7 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
     for e in range(ne):
         u = point(SP, EA[e]) - point(SP, EB[e])
         d = length(u)
-        if ti.static(first):
+        if first:
             rest[e] = d + (goal[e] - d) * REST_CONVERGENCE
         su = (d - rest[e]) * EK[e] / d * u
         SX[e] = su[0]
@@ -503,21 +519,30 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                                 V0[j] = V[j]
                                 SP[j] = P[j]
                                 SV[j] = V[j]
-                            for stage in ti.static(range(4)):  # RK4
+                            for stage in range(4):  # RK4; a runtime loop keeps one copy of the forces
                                 stage_forces(SP, SV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, stage == 0)
-                                weight = 1.0 if stage == 0 or stage == 3 else 2.0
-                                half = 1.0 if stage == 2 else 0.5
-                                for j in range(2 * n):
-                                    kp = SV[j] * DT
-                                    kv = F[j] / 1.0 * DT
-                                    if ti.static(stage == 0):
+                                half = 0.5
+                                if stage == 2:
+                                    half = 1.0
+                                if stage == 0:
+                                    for j in range(2 * n):
+                                        kp = SV[j] * DT
+                                        kv = F[j] / 1.0 * DT
                                         AP[j] = kp
                                         AV[j] = kv
-                                    else:
+                                        SP[j] = P0[j] + kp * half
+                                        SV[j] = V0[j] + kv * half
+                                else:
+                                    weight = 2.0
+                                    if stage == 3:
+                                        weight = 1.0
+                                    for j in range(2 * n):
+                                        kp = SV[j] * DT
+                                        kv = F[j] / 1.0 * DT
                                         AP[j] = AP[j] + weight * kp
                                         AV[j] = AV[j] + weight * kv
-                                    SP[j] = P0[j] + kp * half
-                                    SV[j] = V0[j] + kv * half
+                                        SP[j] = P0[j] + kp * half
+                                        SV[j] = V0[j] + kv * half
                             for j in range(2 * n):
                                 P[j] = P0[j] + AP[j] / 6.0
                                 V[j] = V0[j] + AV[j] / 6.0
