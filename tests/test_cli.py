@@ -1,3 +1,5 @@
+import sys
+
 import numpy as np
 from typer.testing import CliRunner
 
@@ -19,9 +21,24 @@ def test_replay_writes_trajectories_and_reports_parity(case_files, tmp_path):
 
 
 def test_bench_small_run_reports_a_rate():
-    result = CliRunner().invoke(app, ["bench", "--batch", "4", "--steps", "2", "--precision", "f64"],
-                                env={"COLUMNS": "200"})
+    result = CliRunner().invoke(app, ["bench", "--batch", "4", "--steps", "2", "--precision", "f64",
+                                      "--rounds", "2"], env={"COLUMNS": "200"})
     assert result.exit_code == 0, result.output
+    assert "medians of 2 rounds" in result.output
     row = next(line for line in result.output.splitlines() if line.strip("│ ").startswith("4 "))
     rate = float(row.split("│")[3].replace(",", ""))
     assert rate > 0
+
+
+def test_bench_against_a_python_without_evogym_fails_in_one_line():
+    result = CliRunner().invoke(app, ["bench", "--batch", "2", "--steps", "1", "--precision", "f64",
+                                      "--vs-evogym", sys.executable, "--evogym-bodies", "1",
+                                      "--evogym-steps", "1"], env={"COLUMNS": "200"})
+    assert result.exit_code == 1
+    assert "EvoGym run failed" in result.output and "evogym==2.0.0" in result.output
+    assert "Traceback" not in result.output
+
+
+def test_bench_rejects_zero_rounds():
+    result = CliRunner().invoke(app, ["bench", "--batch", "2", "--rounds", "0"])
+    assert result.exit_code == 1 and "--rounds" in result.output
