@@ -524,25 +524,17 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                                 half = 0.5
                                 if stage == 2:
                                     half = 1.0
-                                if stage == 0:
-                                    for j in range(2 * n):
-                                        kp = SV[j] * DT
-                                        kv = F[j] / 1.0 * DT
-                                        AP[j] = kp
-                                        AV[j] = kv
-                                        SP[j] = P0[j] + kp * half
-                                        SV[j] = V0[j] + kv * half
-                                else:
-                                    weight = 2.0
-                                    if stage == 3:
-                                        weight = 1.0
-                                    for j in range(2 * n):
-                                        kp = SV[j] * DT
-                                        kv = F[j] / 1.0 * DT
-                                        AP[j] = AP[j] + weight * kp
-                                        AV[j] = AV[j] + weight * kv
-                                        SP[j] = P0[j] + kp * half
-                                        SV[j] = V0[j] + kv * half
+                                weight = 2.0
+                                if stage == 0 or stage == 3:
+                                    weight = 1.0
+                                for j in range(2 * n):
+                                    kp = SV[j] * DT
+                                    kv = F[j] / 1.0 * DT
+                                    # Stage 0 starts the sums (0 + 1 * k would turn -0.0 into 0.0).
+                                    AP[j] = ti.select(stage == 0, kp, AP[j] + weight * kp)
+                                    AV[j] = ti.select(stage == 0, kv, AV[j] + weight * kv)
+                                    SP[j] = P0[j] + kp * half
+                                    SV[j] = V0[j] + kv * half
                             for j in range(2 * n):
                                 P[j] = P0[j] + AP[j] / 6.0
                                 V[j] = V0[j] + AV[j] / 6.0
