@@ -20,7 +20,6 @@ class Topology:
     n_points: torch.Tensor  # (B,) i32
     n_edges: torch.Tensor
     n_voxels: torch.Tensor
-    n_surface: torch.Tensor
     n_actuators: torch.Tensor
     edge_ends: torch.Tensor  # (B, NE, 2) i32
     edge_k: torch.Tensor  # (B, NE) real
@@ -51,7 +50,6 @@ def pack(meshes: list[Mesh], device: torch.device, dtype: torch.dtype) -> Topolo
         "n_points": np.array([m.n_points for m in meshes], i32),
         "n_edges": np.array([m.n_edges for m in meshes], i32),
         "n_voxels": np.array([m.n_voxels for m in meshes], i32),
-        "n_surface": np.array([int(m.voxel_is_surface.sum()) for m in meshes], i32),
         "n_actuators": np.array([m.n_actuators for m in meshes], i32),
         "edge_ends": np.zeros((b, n_e, 2), i32),
         "edge_k": np.zeros((b, n_e)),

@@ -1,8 +1,8 @@
 """Substep kernels: EvoGym's Walker-v0 physics for a whole batch of robots (physics spec §3-§5).
 
-One Taichi thread advances one robot through all its env steps. The robot's point state is
-loaded once into thread-local arrays (registers/stack, sized by the batch's bounding box), so the
-30 substeps per step touch global memory only for the read-only mesh. Arithmetic runs in EvoGym's
+One Taichi thread advances one robot through all its env steps. The robot's point state and
+topology are loaded once per call into thread-local arrays (registers/stack, sized by the batch's
+bounding box), so the 30 substeps per step touch no global memory. Arithmetic runs in EvoGym's
 order (springs in edge order, constraints Jacobi then Gauss-Seidel, contacts in voxel-index
 order), so a robot's trajectory does not depend on what else is in the batch.
 
@@ -21,6 +21,8 @@ Global arrays are torch tensors passed as ndarrays (B robots, padded; `n_*` say 
 """
 
 import taichi as ti
+
+from voxtai.body import RIGID
 
 arr = ti.types.ndarray()
 tmpl = ti.template()
@@ -43,7 +45,6 @@ GOAL_X = 99 * 0.1
 UNSTABLE_PENALTY = 3.0
 GOAL_BONUS = 1.0
 ACTION_MIN, ACTION_MAX = 0.6, 1.6
-RIGID = 1
 
 CPU_SPREAD = 512  # see advance()
 FAR_PAIR = 256  # see surface_pairs()
@@ -432,7 +433,7 @@ def com_x(P: tmpl, n):
 def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
             max_edges: ti.template(), max_voxels: ti.template(), actions: arr, pos: arr, vel: arr, vel_true: arr,
             pos_last: arr, status: arr, metrics: arr, n_points: arr, n_edges: arr, n_voxels: arr,
-            n_surface: arr, edge_ends: arr, edge_k: arr, edge_l0: arr, edge_act: arr,
+            edge_ends: arr, edge_k: arr, edge_l0: arr, edge_act: arr,
             vox_points: arr, vox_edges: arr, vox_flags: arr, vox_info: arr):
     """Advance every unfinished robot by up to n_steps env steps with its held `actions`."""
     # Taichi's CPU backend hands each thread at least 512 consecutive iterations, which would put
@@ -542,7 +543,7 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                             for j in range(2 * n):
                                 U[j] = (P[j] - Q[j]) / DT
                                 Q[j] = P[j]
-                            unstable = overlaps > n_surface[b]
+                            unstable = overlaps > n_surf
                     reward = 0.0
                     if unstable:  # EvoGym keeps the last snapshot and ends the episode with -3
                         reward -= UNSTABLE_PENALTY

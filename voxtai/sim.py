@@ -111,7 +111,7 @@ class BatchSim:
         spread = 1 if self.backend.arch == "cuda" else kernels.CPU_SPREAD
         kernels.advance(
             n_steps, spread, *self._local_sizes, a, self.pos, self.vel, self.vel_true, self.pos_last,
-            self.status, self.metrics, t.n_points, t.n_edges, t.n_voxels, t.n_surface, t.edge_ends,
+            self.status, self.metrics, t.n_points, t.n_edges, t.n_voxels, t.edge_ends,
             t.edge_k, t.edge_l0, t.edge_act, t.vox_points, t.vox_edges, t.vox_flags, t.vox_info,
         )
 
