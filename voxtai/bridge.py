@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import torch
 
-from voxtai.controllers import ACTION_OFFSET, MIN_BLAS_DIM, Architecture, Policy
+from voxtai.controllers import MIN_BLAS_DIM, Architecture, Policy
 from voxtai.observations import (ROW_WIDTH, CellLayout, block_table, cell_features, gather_rows,
                                  global_observation, time_input)
 from voxtai.sim import BatchSim
@@ -53,7 +53,6 @@ class Bridge:
         table = block_table(blocks, clock, layout)
         act = torch.ones((sim.batch_size, sim.max_actuators), dtype=blocks.dtype, device=blocks.device)
         for robots, size, policy, rows, buffer in self.groups:
-            ratio = policy(gather_rows(table, rows, buffer))[:, :, 0]  # row j = actuator j
             width = min(size, sim.max_actuators)
-            act[robots, :width] = ACTION_OFFSET + ratio[:, :width]
+            act[robots, :width] = policy.actions(gather_rows(table, rows, buffer), None, width)
         return act, clock

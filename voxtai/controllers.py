@@ -129,10 +129,11 @@ class Policy:
         out = torch.baddbmm(self.b2, hidden, self.w2t).sigmoid_()
         return out[:, :rows, : self.arch.outputs]
 
-    def actions(self, observation: torch.Tensor, actuator_cells: torch.Tensor, n_actions: int) -> torch.Tensor:
+    def actions(self, observation: torch.Tensor, actuator_cells: torch.Tensor | None, n_actions: int) -> torch.Tensor:
         """(B, n_actions) target ratios, each robot's actuators in reading order (padding ignored).
 
-        observation: modular (B, cells, 208), one row per actuator; global (B, 208).
+        observation: modular (B, rows, 208), one row per actuator; global (B, 208), whose outputs
+        are picked at `actuator_cells` (the modular controller does not need them).
         """
         if self.arch.kind == "modular":
             ratio = self(observation)[:, :n_actions, 0]  # row j = actuator j
