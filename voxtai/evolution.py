@@ -102,14 +102,12 @@ class Evolution:
         brain_parents = []
         for parent in rep.members:
             u = int(rep.rng.integers(100))
-            if self.evolves_bodies and u < round(100 * self.config.mc_ratio):
-                body = mutate_body(parent.body, rep.rng, self.config.body_mutation)
-                children.append(Member(rep.new_id(), parent.id, BODY, body, parent.genome, generation,
-                                       parent.fitness))
-            else:
-                children.append(Member(rep.new_id(), parent.id, CONTROLLER, parent.body, parent.genome,
-                                       generation, parent.fitness))
-                brain_parents.append(len(children) - 1)
+            body_child = self.evolves_bodies and u < round(100 * self.config.mc_ratio)
+            body = mutate_body(parent.body, rep.rng, self.config.body_mutation) if body_child else parent.body
+            if not body_child:
+                brain_parents.append(len(children))
+            children.append(Member(rep.new_id(), parent.id, BODY if body_child else CONTROLLER, body,
+                                   parent.genome, generation, parent.fitness))
         if brain_parents:
             stacked = torch.stack([children[i].genome for i in brain_parents])
             mutated = mutate_controllers(stacked, rep.torch_rng, self.config.controller_sigma)
