@@ -161,6 +161,7 @@ def evaluate(
     from voxtai.controllers import Architecture, init_genomes
     from voxtai.episodes import EpisodeConfig, Individual, evaluate as run_evaluate
     from voxtai.genomes import load_genome
+    from voxtai.mesh import VOXEL_SIZE
 
     config = EpisodeConfig(controller=controller, steps=steps, fitness=fitness, arch=arch, precision=precision)
     bodies = [load_body(b) for b in body]
@@ -174,7 +175,7 @@ def evaluate(
     for col in ("body", "fitness", "distance (voxels)", "steps", "ended by"):
         table.add_column(col)
     for k, name in enumerate(body):
-        table.add_row(name, f"{result.body_fitness[0, k]:.4f}", f"{result.distance[0, k] / 0.1:.3f}",
+        table.add_row(name, f"{result.body_fitness[0, k]:.4f}", f"{result.distance[0, k] / VOXEL_SIZE:.3f}",
                       str(result.steps[0, k]), str(result.reason[0, k]))
     console.print(table)
 
@@ -186,6 +187,7 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
 
     from voxtai.config import RunConfig, load_config
     from voxtai.launch import finished, split, tasks_of, write_manifest
+    from voxtai.runner import require_new_run_dir
 
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if resume:
@@ -206,9 +208,7 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
             raise VoxtaiError(f"{config_file}: experiment = {base.experiment!r}, but this command runs {experiment!r}")
         config = base.replace(**overrides)
         out = out or Path("results") / f"{default_name}-{config.controller}"
-        if out.exists() and any(out.iterdir()):
-            raise VoxtaiError(f"{out}: directory exists and is not empty; use --resume to continue it "
-                              f"or choose another --out")
+        require_new_run_dir(out)
         if options.reps_per_task is not None:
             write_manifest(out, config, options.reps_per_task)
         tasks = split(config, out, options.reps_per_task)

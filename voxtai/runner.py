@@ -27,7 +27,7 @@ from typing import Callable
 import numpy as np
 
 from voxtai.body import body_to_string
-from voxtai.config import RunConfig, from_dict, to_toml
+from voxtai.config import RunConfig, from_dict, load_config, to_toml
 from voxtai.errors import VoxtaiError
 from voxtai.evolution import Evolution, Member, Repetition
 from voxtai.files import atomic_write, npz_bytes
@@ -42,6 +42,13 @@ def _fmt(x: float) -> str:
     return repr(float(x))
 
 
+def require_new_run_dir(out: Path) -> None:
+    """A new run never writes into a directory that holds something already."""
+    if out.exists() and any(out.iterdir()):
+        raise VoxtaiError(f"{out}: directory exists and is not empty; use --resume to continue it "
+                          f"or choose another --out")
+
+
 class Run:
     """One run directory driven by an Evolution."""
 
@@ -54,9 +61,7 @@ class Run:
     @classmethod
     def create(cls, out: Path, config: RunConfig) -> "Run":
         out = Path(out)
-        if out.exists() and any(out.iterdir()):
-            raise VoxtaiError(f"{out}: directory exists and is not empty; use --resume to continue it "
-                              f"or choose another --out")
+        require_new_run_dir(out)
         out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "config.toml", to_toml(config).encode())
         run = cls(out, config)
@@ -68,8 +73,6 @@ class Run:
         out = Path(out)
         if not (out / "config.toml").exists():
             raise VoxtaiError(f"{out}: not a voxtai run directory (no config.toml)")
-        from voxtai.config import load_config
-
         return cls(out, load_config(out / "config.toml"))
 
     @property
@@ -142,28 +145,16 @@ class Run:
             batches = [self.evolution.initial(rep) for rep in reps]
             started = time.perf_counter()
             result = self.evolution.evaluate(batches)
-            rows = []
             for rep, batch in zip(reps, batches):
                 rep.members = sorted(batch, key=lambda m: -m.fitness)
-                rows += self._genealogy_rows(rep, batch, [True] * len(batch))
-            self._append("genealogy.csv", rows)
-            self._log_generation(0, reps)
             done = 0
-            self._checkpoint(0, reps)
-            self._report(progress, 0, reps, result, time.perf_counter() - started)
+            self._record(0, reps, batches, [[True] * len(b) for b in batches], result, started, progress)
         for generation in range(done + 1, cfg.total_generations + 1):
             started = time.perf_counter()
             batches = [self.evolution.ask(rep, generation) for rep in reps]
             result = self.evolution.evaluate(batches)
-            rows = []
-            for rep, batch in zip(reps, batches):
-                survived = self.evolution.tell(rep, batch)
-                rows += self._genealogy_rows(rep, batch, survived)
-            self._append("genealogy.csv", rows)
-            self._log_generation(generation, reps)
-            if generation % cfg.checkpoint_every == 0 or generation == cfg.total_generations:
-                self._checkpoint(generation, reps)
-            self._report(progress, generation, reps, result, time.perf_counter() - started)
+            survived = [self.evolution.tell(rep, batch) for rep, batch in zip(reps, batches)]
+            self._record(generation, reps, batches, survived, result, started, progress)
         (self.out / "final").mkdir(exist_ok=True)
         for rep in reps:
             m = rep.members
@@ -174,6 +165,20 @@ class Run:
                 ids=np.array([x.id for x in m]), controller=cfg.controller))
         (self.out / "FINISHED").touch()
         (self.out / "RUNNING").unlink(missing_ok=True)
+
+    def _record(self, generation: int, reps: list[Repetition], batches: list[list[Member]],
+                survived: list[list[bool]], result, started: float, progress) -> None:
+        """Logs, saved genomes and (generation 0, every checkpoint_every and the last) a checkpoint
+        for a generation whose survivors are selected."""
+        rows = []
+        for rep, batch, s in zip(reps, batches, survived):
+            rows += self._genealogy_rows(rep, batch, s)
+        self._append("genealogy.csv", rows)
+        self._log_generation(generation, reps)
+        cfg = self.config
+        if generation % cfg.checkpoint_every == 0 or generation == cfg.total_generations:
+            self._checkpoint(generation, reps)
+        self._report(progress, generation, reps, result, time.perf_counter() - started)
 
     def _report(self, progress, generation, reps, result, seconds) -> None:
         if progress is None:
