@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from voxtai.body import NAMED_BODIES
 from voxtai.config import RunConfig, from_dict, read_toml
+from voxtai.controllers import KINDS
 from voxtai.errors import VoxtaiError
 
 SECTIONS = ("controllers", "coopt", "fixed", "joint", "transfer")
@@ -34,28 +36,27 @@ def load_study(path: Path) -> StudyPlan:
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
         raise VoxtaiError(f"{path}: unknown key(s) {', '.join(unknown)}; known: {', '.join(SECTIONS)}")
-    controllers = data.get("controllers", ["modular", "global"])
-    if not controllers or any(c not in ("modular", "global") for c in controllers):
-        raise VoxtaiError(f"{path}: controllers = {controllers!r}: choose from modular, global")
+    controllers = data.get("controllers", list(KINDS))
+    if not controllers or any(c not in KINDS for c in controllers):
+        raise VoxtaiError(f"{path}: controllers = {controllers!r}: choose from {', '.join(KINDS)}")
     runs: list[tuple[str, RunConfig]] = []
     for section in ("coopt", "fixed", "joint"):
         if section not in data:
             continue
         settings = dict(data[section])
+        fixed_bodies = settings.pop("bodies", list(NAMED_BODIES)) if section == "fixed" else []
         for c in controllers:
             if section == "coopt":
                 runs.append((f"coopt-{c}", from_dict({**settings, "experiment": "coopt", "controller": c},
                                                     f"{path} [coopt]")))
             elif section == "fixed":
-                bodies = settings.pop("bodies", ["biped", "worm", "triped", "block"])
-                for b in bodies:
+                for b in fixed_bodies:
                     runs.append((f"fixed-{b}-{c}", from_dict(
                         {**settings, "experiment": "fixed", "controller": c, "bodies": [b]}, f"{path} [fixed]")))
-                settings["bodies"] = bodies
             else:
                 runs.append((f"joint-{c}", from_dict(
-                    {"bodies": ["biped", "worm", "triped", "block"], **settings, "experiment": "fixed",
-                     "controller": c}, f"{path} [joint]")))
+                    {"bodies": list(NAMED_BODIES), **settings, "experiment": "fixed", "controller": c},
+                    f"{path} [joint]")))
     transfer = None
     if "transfer" in data:
         bad = sorted(set(data["transfer"]) - set(TRANSFER_KEYS))
@@ -70,11 +71,8 @@ def load_study(path: Path) -> StudyPlan:
 def run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announce: Callable[[str], None]) -> dict:
     """Every evolution run of the plan as tasks (launch_runs(tasks) runs them, with progress),
     then the transfer study, the figures and the report."""
-    from voxtai.figures import all_figures
     from voxtai.launch import (MANIFEST, launch, read_manifest, run_transfer_task, split, split_transfer,
                                tasks_of, write_manifest)
-    from voxtai.results import find_runs, load_transfer
-    from voxtai.stats import report, write_report
     from voxtai.transfer import merge_parts
 
     out = Path(out)
@@ -112,11 +110,20 @@ def run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announ
                 announce(f"transfer: {len(jobs)} task(s) for {len(group_dirs)} run(s)")
                 parts += launch(jobs, options, fn=run_transfer_task)
         merge_parts([Path(p) for p in parts], table)
-    runs, tables = find_runs([out])
+    return plot_results([out], out / "figures", out)
+
+
+def plot_results(paths: list[Path], figure_dir: Path, report_dir: Path) -> dict:
+    """The figures and the statistics report from whichever runs and transfer tables `paths` hold."""
+    from voxtai.figures import all_figures
+    from voxtai.results import find_runs, load_transfer
+    from voxtai.stats import report, write_report
+
+    runs, tables = find_runs(paths)
     rows = [r for tab in tables for r in load_transfer(tab)]
-    figures = all_figures(runs, rows, out / "figures")
-    md, csv_path = write_report(report(runs, rows), out)
-    return {"figures": figures, "report": md, "report_csv": csv_path}
+    figures = all_figures(runs, rows, figure_dir)
+    md, csv_path = write_report(report(runs, rows), report_dir)
+    return {"runs": runs, "tables": tables, "figures": figures, "report": md, "report_csv": csv_path}
 
 
 def _run_dirs(path: Path) -> list[Path]:
