@@ -8,7 +8,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from voxtai.body import NAMED_BODIES
+from voxtai.backend import ARCHES, PRECISIONS
+from voxtai.body import NAMED_BODIES, load_body
 from voxtai.controllers import KINDS
 from voxtai.episodes import FITNESS_KINDS
 from voxtai.errors import VoxtaiError
@@ -58,15 +59,13 @@ class RunConfig:
         if self.experiment not in EXPERIMENTS:
             bad("experiment", f"choose one of {', '.join(EXPERIMENTS)}")
         if self.controller not in KINDS:
-            bad("controller", "choose modular or global")
+            bad("controller", f"choose {' or '.join(KINDS)}")
         if self.experiment == "fixed" and not self.bodies:
             bad("bodies", "a fixed-morphology run needs at least one body")
         if self.experiment == "coopt" and self.bodies:
             bad("bodies", "co-optimisation grows its own bodies; use experiment = 'fixed'")
         for b in self.bodies:
             if b not in NAMED_BODIES:
-                from voxtai.body import load_body
-
                 load_body(b)  # a body string or file; raises with its own message
         for key in ("reps", "generations", "population", "episode_steps", "save_every", "checkpoint_every"):
             if getattr(self, key) < 1:
@@ -84,11 +83,11 @@ class RunConfig:
         if self.body_mutation not in VARIANTS:
             bad("body_mutation", f"choose one of {', '.join(VARIANTS)}")
         if self.fitness not in FITNESS_KINDS:
-            bad("fitness", "choose paper or code")
-        if self.arch not in ("cpu", "cuda"):
-            bad("arch", "choose cpu or cuda")
-        if self.precision not in ("f64", "f32"):
-            bad("precision", "choose f64 or f32")
+            bad("fitness", f"choose {' or '.join(FITNESS_KINDS)}")
+        if self.arch not in ARCHES:
+            bad("arch", f"choose {' or '.join(ARCHES)}")
+        if self.precision not in PRECISIONS:
+            bad("precision", f"choose {' or '.join(PRECISIONS)}")
         if self.total_generations < 1:
             bad("generations", "code_generations leaves no generation to run")
         return self

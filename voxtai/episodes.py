@@ -121,10 +121,9 @@ def evaluate(individuals: list[Individual], config: EpisodeConfig) -> Evaluation
             genomes.append(genome)
     start = time.perf_counter()
     sim = BatchSim(bodies, names=names, arch=config.arch, precision=config.precision)
-    shapes = {m.body.shape for m in sim.meshes}
-    if len(shapes) != 1 or arch.cells != shapes.pop()[0] * sim.meshes[0].body.shape[1]:
-        raise VoxtaiError(f"controllers expect bodies in one {arch.cells}-cell box (5x5); got "
-                          f"{sorted({m.body.shape for m in sim.meshes})}")
+    shapes = sorted({m.body.shape for m in sim.meshes})
+    if len(shapes) != 1 or shapes[0][0] * shapes[0][1] != arch.cells:
+        raise VoxtaiError(f"controllers expect bodies in one {arch.cells}-cell box (5x5); got {shapes}")
     query_times, bridge = run_episodes(sim, arch, torch.stack(genomes), config)
     score, dx, executed, reason = fitness_of(sim, config)
     seconds = time.perf_counter() - start

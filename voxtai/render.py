@@ -18,7 +18,7 @@ import torch  # noqa: E402
 from matplotlib import animation  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 
-from voxtai.body import H_ACT, RIGID, SOFT, V_ACT  # noqa: E402
+from voxtai.body import ACTUATORS, H_ACT, RIGID, SOFT, V_ACT  # noqa: E402
 from voxtai.controllers import Architecture  # noqa: E402
 from voxtai.episodes import EpisodeConfig, run_episodes  # noqa: E402
 from voxtai.errors import VoxtaiError  # noqa: E402
@@ -44,15 +44,15 @@ def record_gait(body: np.ndarray, controller: str, genome: torch.Tensor, steps: 
     """Run one episode and keep every voxel's corners at each control step (every 4 env steps)."""
     sim = BatchSim([body], names=["rendered body"], precision=precision)
     n_vox = sim.meshes[0].n_voxels
-    frames, volumes, at = [sim.voxel_corners(sim.pos)[0, :n_vox].double().numpy().copy()], [
-        sim.voxel_volume()[0, :n_vox].double().numpy().copy()], [0]
+    frames, volumes, at = [], [], []
 
     def keep(s: BatchSim) -> None:
-        if int(s.steps[0]) != at[-1]:
+        if not at or int(s.steps[0]) != at[-1]:  # a finished robot stops adding frames
             frames.append(s.voxel_corners(s.pos)[0, :n_vox].double().numpy().copy())
             volumes.append(s.voxel_volume()[0, :n_vox].double().numpy().copy())
             at.append(int(s.steps[0]))
 
+    keep(sim)  # the reset state, step 0
     arch = Architecture(controller)
     run_episodes(sim, arch, arch.check(genome)[:1], EpisodeConfig(controller, steps=steps, precision=precision), keep)
     return Gait(np.array(at), np.stack(frames), np.stack(volumes), sim.meshes[0].voxel_material.copy())
@@ -61,7 +61,7 @@ def record_gait(body: np.ndarray, controller: str, genome: torch.Tensor, steps: 
 def voxel_colours(materials: np.ndarray, volumes: np.ndarray) -> np.ndarray:
     """RGB per voxel; actuators scaled by volume / rest (0.6 .. 1.6 maps dark .. light)."""
     colours = np.array([BASE_COLOURS[int(m)] for m in materials], dtype=float)
-    actuator = np.isin(materials, (H_ACT, V_ACT))
+    actuator = np.isin(materials, ACTUATORS)
     shade = np.clip((volumes / REST_VOLUME - 0.6) / 1.0, 0.0, 1.0)  # 0 contracted .. 1 expanded
     factor = 0.45 + 0.75 * shade
     colours[actuator] = np.clip(colours[actuator] * factor[actuator, None], 0, 1)

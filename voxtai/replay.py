@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from voxtai.body import validate_body
+from voxtai.body import ACTUATORS, validate_body
 from voxtai.errors import VoxtaiError
 from voxtai.files import atomic_write, npz_bytes
 from voxtai.mesh import VOXEL_SIZE
@@ -97,7 +97,7 @@ def load_case(path: str | Path) -> Case:
     name = path.stem
     body = validate_body(arrays["body"], name)
     actions = np.asarray(arrays["actions"], dtype=np.float64)
-    n_act = int(np.isin(body, (3, 4)).sum())
+    n_act = int(np.isin(body, ACTUATORS).sum())
     if actions.ndim != 2 or actions.shape[1] != n_act or len(actions) == 0:
         raise VoxtaiError(f"{name}: actions have shape {actions.shape}, expected (T, {n_act}) with T >= 1")
     if np.isnan(actions).any():
