@@ -406,15 +406,11 @@ def plot(
     out: Path = typer.Option(..., "--out", help="directory for figures (PNG + PDF) and report.md/.csv"),
 ):
     """The paper's Figures 3, 6-10 and the statistics report from whichever results are present."""
-    from voxtai.figures import all_figures
-    from voxtai.results import find_runs, load_transfer
-    from voxtai.stats import report, write_report
+    from voxtai.study import plot_results
 
-    runs, tables = find_runs(results)
-    rows = [r for t in tables for r in load_transfer(t)]
-    figures = all_figures(runs, rows, out)
-    md, _ = write_report(report(runs, rows), out)
-    console.print(f"{len(runs)} run(s), {len(tables)} transfer table(s): {len(figures)} figure files and {md}")
+    made = plot_results(results, out, out)
+    console.print(f"{len(made['runs'])} run(s), {len(made['tables'])} transfer table(s): "
+                  f"{len(made['figures'])} figure files and {made['report']}")
 
 
 @app.command()

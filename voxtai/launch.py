@@ -17,8 +17,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
-from voxtai.config import RunConfig, from_dict
+from voxtai.config import RunConfig, from_dict, load_config, read_toml, to_toml
 from voxtai.errors import VoxtaiError
+from voxtai.files import atomic_write
 
 LAUNCHERS = ("local", "ray", "slurm")
 RETRIES = 3
@@ -99,17 +100,12 @@ MANIFEST = "launch.toml"
 
 
 def write_manifest(out: Path, config: RunConfig, reps_per_task: int) -> None:
-    from voxtai.config import to_toml
-    from voxtai.files import atomic_write
-
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / MANIFEST, (f"# repetition groups of one run; every group is a run directory\n"
                                   f"reps_per_task = {reps_per_task}\n\n[run]\n" + to_toml(config)).encode())
 
 
 def read_manifest(out: Path) -> tuple[RunConfig, int]:
-    from voxtai.config import read_toml
-
     data = read_toml(out / MANIFEST, "launch manifest")
     return from_dict(data["run"], str(out / MANIFEST)), int(data["reps_per_task"])
 
@@ -118,8 +114,6 @@ def tasks_of(out: Path) -> tuple[RunConfig, list[Task]]:
     """The tasks of an existing study directory: a plain run, or groups listed by a manifest."""
     out = Path(out)
     if (out / "config.toml").exists():
-        from voxtai.config import load_config
-
         config = load_config(out / "config.toml")
         return config, split(config, out, None)
     if (out / MANIFEST).exists():
