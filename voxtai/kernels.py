@@ -382,19 +382,26 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
 
 
 @ti.func
+def limit_correction(P: tmpl, ia, ib, l0, lo: ti.template(), hi: ti.template(), strict: ti.template()):
+    """Half the move that brings edge ia-ib back to lo..hi times its build length l0; EvoGym tests
+    the +-25 % limit strictly and the rigid +-3 % limit inclusively."""
+    u = point(P, ia) - point(P, ib)
+    d = length(u)
+    r = d / l0
+    c = ti.Vector([0.0, 0.0])
+    if (r > hi) if ti.static(strict) else (r >= hi):
+        c = u * ((d - hi * l0) / (d * 2.0))
+    elif (r < lo) if ti.static(strict) else (r <= lo):
+        c = u * ((d - lo * l0) / (d * 2.0))
+    return c
+
+
+@ti.func
 def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, ne, EA: tmpl, EB: tmpl, EL0: tmpl, rigid: tmpl, n_rigid):
     """Position projection (spec §3.5): +-25 % on all edges (Jacobi), then +-3 % on the rigid
     voxels' sides (Gauss-Seidel, voxel by voxel, sides top, right, bottom, left)."""
     for e in range(ne):
-        u = point(P, EA[e]) - point(P, EB[e])
-        d = length(u)
-        l0 = EL0[e]
-        r = d / l0
-        c = ti.Vector([0.0, 0.0])
-        if r > 1.25:
-            c = u * ((d - 1.25 * l0) / (d * 2.0))
-        elif r < 0.75:
-            c = u * ((d - 0.75 * l0) / (d * 2.0))
+        c = limit_correction(P, EA[e], EB[e], EL0[e], 0.75, 1.25, True)
         CX[e] = c[0]
         CY[e] = c[1]
     for e in range(ne):
@@ -408,15 +415,7 @@ def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, ne, EA: tmpl, EB: tmpl, EL0: tmpl, 
     for j in range(n_rigid):
         e = rigid[j]
         ia, ib = EA[e], EB[e]
-        u = point(P, ia) - point(P, ib)
-        d = length(u)
-        l0 = EL0[e]
-        r = d / l0
-        c = ti.Vector([0.0, 0.0])
-        if r >= 1.03:
-            c = u * ((d - 1.03 * l0) / (d * 2.0))
-        elif r <= 0.97:
-            c = u * ((d - 0.97 * l0) / (d * 2.0))
+        c = limit_correction(P, ia, ib, EL0[e], 0.97, 1.03, False)
         set_point(P, ia, point(P, ia) - c * 0.5)
         set_point(P, ib, point(P, ib) + c * 0.5)
 
