@@ -26,7 +26,7 @@ def _files(root: Path) -> dict[str, bytes]:
     out = {}
     for p in sorted(root.rglob("*")):
         rel = str(p.relative_to(root))
-        if p.is_file() and not rel.startswith(".submitit") and p.name not in ("checkpoint.pkl", ".worker.pid"):
+        if p.is_file() and not rel.startswith(".submitit") and p.name not in ("checkpoint.npz", ".worker.pid", ".lock"):
             out[rel] = p.read_bytes() if p.suffix != ".npz" else {k: v.tobytes() for k, v in np.load(p).items()}
     return out
 

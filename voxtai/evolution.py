@@ -58,19 +58,6 @@ class Repetition:
         self.next_id += 1
         return self.next_id - 1
 
-    def state(self) -> dict:
-        return {"index": self.index, "seed": self.seed, "rng": self.rng.bit_generator.state,
-                "torch_rng": self.torch_rng.get_state(), "next_id": self.next_id, "members": self.members}
-
-    @classmethod
-    def from_state(cls, state: dict) -> "Repetition":
-        rep = cls.start(state["index"], state["seed"])
-        rep.rng.bit_generator.state = state["rng"]
-        rep.torch_rng.set_state(state["torch_rng"])
-        rep.next_id = state["next_id"]
-        rep.members = state["members"]
-        return rep
-
 
 class Evolution:
     """The study's algorithm, independent of files (see `runner.py` for those)."""

@@ -10,27 +10,31 @@ DIR/
                      generations and the last): genome, body(ies), fitness, id, controller
   final/rep{R}.npz   the final population: genomes, bodies (one per member; the run's bodies in
                      fixed runs), fitness, ages, ids
-  checkpoint.pkl     population, RNG states and log sizes, written atomically every
-                     checkpoint_every generations and at the end
-A run killed at any point and resumed with --resume ends with files identical to an uninterrupted run.
+  checkpoint.npz     population, RNG states and log marks (data only, see checkpoint.py), written
+                     atomically at generation 0, every checkpoint_every generations and at the end
+  .lock              held by the one process that writes the directory (see lock.py)
+A run killed at any point and resumed with --resume ends with files identical to an uninterrupted
+run. Resume checks the logs against the checkpoint: rows written after it are dropped; a log that is
+missing, shorter or different from what the checkpoint recorded is refused, never padded.
 """
 
 from __future__ import annotations
 
 import csv
-import pickle
 import time
-from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from voxtai import checkpoint
+from voxtai.backend import use_backend
 from voxtai.body import body_to_string
-from voxtai.config import RunConfig, from_dict, load_config, to_toml
+from voxtai.config import RunConfig, load_config, to_toml
 from voxtai.errors import VoxtaiError
 from voxtai.evolution import Evolution, Member, Repetition
 from voxtai.files import atomic_write, npz_bytes
+from voxtai.lock import LOCK_NAME, DirectoryLock
 
 FITNESS_HEADER = ["rep", "gen", "best", "mean", "median"]
 GENEALOGY_HEADER = ["rep", "gen", "id", "parent", "mutation", "fitness", "parent_fitness", "survived",
@@ -43,8 +47,10 @@ def _fmt(x: float) -> str:
 
 
 def require_new_run_dir(out: Path) -> None:
-    """A new run never writes into a directory that holds something already."""
-    if out.exists() and any(out.iterdir()):
+    """A new run never writes into a directory that holds something already (a lock file aside)."""
+    if out.exists() and not out.is_dir():
+        raise VoxtaiError(f"{out}: exists and is not a directory; choose another --out")
+    if out.exists() and any(p.name != LOCK_NAME for p in out.iterdir()):
         raise VoxtaiError(f"{out}: directory exists and is not empty; use --resume to continue it "
                           f"or choose another --out")
 
@@ -55,18 +61,36 @@ class Run:
     def __init__(self, out: Path, config: RunConfig):
         self.out = Path(out)
         self.config = config
-        self.evolution = Evolution(config)
+        self.evolution = Evolution(config)  # loads and checks the fixed bodies
+        self.lock = DirectoryLock(self.out)
 
     # ---- opening ----
     @classmethod
     def create(cls, out: Path, config: RunConfig) -> "Run":
+        """A new run directory; everything that can be checked is checked before it is made, so a
+        refused start leaves nothing behind. The new run holds the directory's lock."""
         out = Path(out)
         require_new_run_dir(out)
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write(out / "config.toml", to_toml(config).encode())
+        use_backend(config.arch, config.precision)  # e.g. arch = "cuda" on a machine without a GPU
         run = cls(out, config)
-        run._header_only()
+        existed = out.exists()
+        run.lock.acquire()
+        try:
+            require_new_run_dir(out)  # again, now that no other writer can come between
+            atomic_write(out / "config.toml", to_toml(config).encode())
+            run._header_only()
+        except BaseException:
+            run._remove_partial_start(existed)
+            raise
         return run
+
+    def _remove_partial_start(self, keep_dir: bool) -> None:
+        for name in ("config.toml", *LOGS):
+            (self.out / name).unlink(missing_ok=True)
+        self.lock.release()
+        (self.out / LOCK_NAME).unlink(missing_ok=True)
+        if not keep_dir:
+            self.out.rmdir()
 
     @classmethod
     def open(cls, out: Path) -> "Run":
@@ -114,28 +138,66 @@ class Run:
 
     # ---- checkpoints ----
     def _checkpoint(self, generation: int, reps: list[Repetition]) -> None:
-        sizes = {name: (self.out / name).stat().st_size for name in LOGS}
-        state = {"generation": generation, "config": asdict(self.config), "reps": [r.state() for r in reps],
-                 "log_sizes": sizes}
-        atomic_write(self.out / "checkpoint.pkl", pickle.dumps(state))
+        marks = {name: checkpoint.log_mark(self.out / name) for name in LOGS}
+        checkpoint.save(self.out / checkpoint.NAME, generation, self.config, reps, marks)
 
     def _restore(self) -> tuple[int, list[Repetition]]:
-        path = self.out / "checkpoint.pkl"
+        checkpoint.refuse_legacy(self.out)
+        path = self.out / checkpoint.NAME
         if not path.exists():  # killed before the first checkpoint: start the logs afresh
             self._header_only()
             return -1, []
-        state = pickle.loads(path.read_bytes())
-        if from_dict(state["config"], "checkpoint") != self.config:
-            raise VoxtaiError(f"{self.out}: checkpoint was written under another configuration")
-        for name, size in state["log_sizes"].items():  # drop rows written after the checkpoint
+        generation, reps, marks = checkpoint.load(path, self.config)
+        self._check_logs(generation, marks)
+        for name in LOGS:  # drop rows written after the checkpoint
             with open(self.out / name, "r+b") as f:
-                f.truncate(size)
-        return state["generation"], [Repetition.from_state(s) for s in state["reps"]]
+                f.truncate(marks[name]["size"])
+        return generation, reps
+
+    def _check_logs(self, generation: int, marks: dict[str, dict]) -> None:
+        """The logs and saved genomes must be those the checkpoint was written beside."""
+        why = f"so the run cannot continue exactly from its checkpoint (generation {generation})"
+        for name in LOGS:
+            path = self.out / name
+            if name not in marks:
+                raise VoxtaiError(f"{self.out / checkpoint.NAME}: records nothing of {name}")
+            want = marks[name]["size"]
+            if not path.exists():
+                raise VoxtaiError(f"{path}: missing, {why}")
+            size = path.stat().st_size
+            if size < want:
+                raise VoxtaiError(f"{path}: {size} bytes, shorter than the {want} the checkpoint records "
+                                  f"(cut, or the checkpoint is newer than the log), {why}")
+            if checkpoint.log_mark(path, want) != marks[name]:
+                raise VoxtaiError(f"{path}: differs from the log the checkpoint was written beside, {why}")
+        with open(self.out / "fitness.csv", "rb") as f:
+            rows = f.read(marks["fitness.csv"]["size"]).decode(errors="replace").splitlines()[1:]
+        expected = (generation + 1) * self.config.reps
+        last = rows[-1].split(",")[1] if rows else None
+        if len(rows) != expected or last != str(generation):
+            raise VoxtaiError(f"{self.out / 'fitness.csv'}: {len(rows)} rows up to the checkpoint, expected "
+                              f"{expected} ending at generation {generation}, {why}")
+        cfg = self.config
+        for g in range(0, generation + 1, cfg.save_every):
+            for k in range(cfg.first_rep, cfg.first_rep + cfg.reps):
+                genome = self.out / "genomes" / f"rep{k:03d}_gen{g:05d}.npz"
+                if not genome.exists():
+                    raise VoxtaiError(f"{genome}: missing, {why}")
 
     # ---- the loop ----
     def run(self, progress: Callable[[dict], None] | None = None) -> None:
-        if self.finished:
-            return
+        """Evolve to the last generation, holding the directory's lock throughout."""
+        with self.lock:
+            if self.finished:
+                return
+            try:
+                self._run(progress)
+            except OSError as exc:  # full or read-only disk, a vanished directory
+                where = exc.filename or self.out
+                raise VoxtaiError(f"{where}: cannot write ({exc.strerror or exc}); the run keeps its last "
+                                  f"checkpoint: make room and continue with --resume --out {self.out}") from None
+
+    def _run(self, progress) -> None:
         (self.out / "RUNNING").touch()
         cfg = self.config
         done, reps = self._restore()
