@@ -128,11 +128,18 @@ def run_evogym(python: str, n_bodies: int, steps: int) -> float:
                                   timeout=1800)
         except FileNotFoundError:
             raise VoxtaiError(f"--vs-evogym: no such interpreter {python!r}") from None
+        except OSError as exc:
+            raise VoxtaiError(f"--vs-evogym: cannot run {python!r} ({exc.strerror}); give a Python interpreter "
+                              f"with evogym==2.0.0") from None
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
         raise VoxtaiError(f"--vs-evogym: EvoGym run failed ({last}); does {python} have evogym==2.0.0?")
-    result = json.loads(proc.stdout.strip().splitlines()[-1])
-    return result["robot_steps"] / result["seconds"]
+    try:
+        result = json.loads(proc.stdout.strip().splitlines()[-1])
+        return float(result["robot_steps"]) / float(result["seconds"])
+    except (IndexError, ValueError, KeyError, TypeError, ZeroDivisionError):
+        raise VoxtaiError(f"--vs-evogym: {python} ran but did not print the timing line; is it a Python "
+                          f"interpreter with evogym==2.0.0?") from None
 
 
 @dataclass

@@ -16,6 +16,10 @@ from voxtai.errors import VoxtaiError
 EMPTY, RIGID, SOFT, H_ACT, V_ACT = 0, 1, 2, 3, 4
 N_MATERIALS = 5
 ACTUATORS = (H_ACT, V_ACT)
+# Bigger boxes compile ever larger thread-local arrays into the kernel (paper and EvoGym: 5x5).
+MAX_BODY_SIDE = 10
+MAX_BODY_FILE_BYTES = 1 << 20
+BODY_STRING_CHARS = set("0123456789/, ")
 
 # Paper §7.1: all four are made of horizontal actuators only.
 NAMED_BODIES: dict[str, list[list[int]]] = {
@@ -70,13 +74,20 @@ def is_connected(body: np.ndarray) -> bool:
 
 def validate_body(body, name: str = "body", shape: tuple[int, int] | None = None) -> np.ndarray:
     """Return `body` as an int64 matrix, or raise a VoxtaiError naming `name` and the problem."""
-    arr = np.asarray(body)
+    try:
+        arr = np.asarray(body)
+    except ValueError:  # ragged nested lists
+        raise VoxtaiError(f"{name}: a body must be a rectangular 2-D matrix") from None
     if arr.ndim != 2 or 0 in arr.shape:
         raise VoxtaiError(f"{name}: a body must be a non-empty 2-D matrix, got shape {arr.shape}")
+    if max(arr.shape) > MAX_BODY_SIDE:
+        raise VoxtaiError(f"{name}: a {arr.shape[0]}x{arr.shape[1]} body is larger than the "
+                          f"{MAX_BODY_SIDE}x{MAX_BODY_SIDE} limit")
     if shape is not None and arr.shape != tuple(shape):
         raise VoxtaiError(f"{name}: expected a {shape[0]}x{shape[1]} body, got {arr.shape[0]}x{arr.shape[1]}")
-    if not np.issubdtype(arr.dtype, np.number) or not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
-        raise VoxtaiError(f"{name}: materials must be integers 0..4")
+    if arr.dtype.kind not in "iuf" or not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
+        raise VoxtaiError(f"{name}: materials must be integers 0..4 (got {arr.dtype} values)"
+                          if arr.dtype.kind not in "iuf" else f"{name}: materials must be integers 0..4")
     arr = arr.astype(np.int64)
     if arr.min() < 0 or arr.max() >= N_MATERIALS:
         bad = sorted(set(arr[(arr < 0) | (arr >= N_MATERIALS)].tolist()))
@@ -100,8 +111,13 @@ def body_to_string(body: np.ndarray) -> str:
 
 def body_from_string(text: str, name: str = "body") -> np.ndarray:
     rows = [r for r in text.strip().replace(",", "/").split("/") if r]
-    if not rows or any(not r.isdigit() for r in rows) or len({len(r) for r in rows}) != 1:
-        raise VoxtaiError(f"{name}: cannot read body string {text!r} (expected rows of digits separated by '/')")
+    if not rows or any(not (r.isascii() and r.isdigit()) for r in rows) or len({len(r) for r in rows}) != 1:
+        shown = text if len(text) <= 80 else text[:77] + "..."
+        raise VoxtaiError(f"{name}: not a body name ({', '.join(NAMED_BODIES)}), an existing body file, or a "
+                          f"body string (rows of digits 0-4 separated by '/'): {shown!r}")
+    if len(rows) > MAX_BODY_SIDE or len(rows[0]) > MAX_BODY_SIDE:
+        raise VoxtaiError(f"{name}: a {len(rows)}x{len(rows[0])} body is larger than the "
+                          f"{MAX_BODY_SIDE}x{MAX_BODY_SIDE} limit")
     return validate_body(np.array([[int(ch) for ch in r] for r in rows]), name)
 
 
@@ -109,10 +125,16 @@ def load_body(spec: str) -> np.ndarray:
     """A body from a name (biped|worm|triped|block), a body string, or a .npy/.npz/.txt file."""
     if spec in NAMED_BODIES:
         return named_body(spec)
+    if set(spec) <= BODY_STRING_CHARS:
+        return body_from_string(spec, spec if len(spec) <= 80 else "body string")
     path = Path(spec)
     if path.suffix in {".npy", ".npz", ".txt", ".csv", ".json"} or path.exists():
         if not path.exists():
             raise VoxtaiError(f"{spec}: no such body file")
+        if not path.is_file():
+            raise VoxtaiError(f"{spec}: not a file")
+        if path.stat().st_size > MAX_BODY_FILE_BYTES:
+            raise VoxtaiError(f"{spec}: {path.stat().st_size:,} bytes is too large for a body file")
         try:
             if path.suffix == ".npy":
                 arr = np.load(path)

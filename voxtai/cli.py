@@ -1,4 +1,9 @@
-"""The `voxtai` command line (Typer). Bad input ends in one line on stderr and exit code 1."""
+"""The `voxtai` command line (Typer).
+
+Bad input ends in one line on stderr and exit code 1 (usage errors: Click's exit code 2); an
+unexpected exception too, with a hint to rerun with --debug for its traceback; Ctrl-C says how to
+continue and exits 130.
+"""
 
 from __future__ import annotations
 
@@ -11,24 +16,50 @@ import typer
 from rich.console import Console
 from rich.progress import Progress, TextColumn
 from rich.table import Table
+from rich.text import Text
 
 from voxtai.errors import VoxtaiError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Batched EvoGym Walker-v0 simulation for co-optimising soft-robot bodies and controllers.")
 console = Console()
+_debug = False  # --debug: let unexpected exceptions through with their traceback
+
+
+@app.callback()
+def _root(debug: bool = typer.Option(False, "--debug", help="show the traceback of an unexpected error")):
+    global _debug
+    _debug = debug
+
+
+def _say_error(message: str) -> None:
+    """One line on stderr, printed as plain text (no rich markup: brackets in it stay as they are)."""
+    Console(stderr=True, soft_wrap=True).print(Text.assemble(("error: ", "bold red"), message), highlight=False)
 
 
 def one_line_errors(fn):
-    """Turn VoxtaiError into a one-line message and exit code 1 instead of a traceback."""
+    """Every failure of a command as one line and exit code 1 instead of a traceback."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
+        except (typer.Exit, typer.Abort):
+            raise
         except VoxtaiError as exc:
-            Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
-            raise typer.Exit(1)
+            _say_error(str(exc))
+        except KeyboardInterrupt:
+            _say_error("interrupted. A run keeps its last checkpoint: continue it with the same command and "
+                       "--resume --out DIR (voxtai study: the same command again)")
+            raise typer.Exit(130)
+        except OSError as exc:
+            where = f"{exc.filename}: " if exc.filename else ""
+            _say_error(f"{where}{exc.strerror or exc}")
+        except Exception as exc:
+            if _debug:
+                raise
+            _say_error(f"unexpected {type(exc).__name__}: {exc} (rerun with voxtai --debug ... for the traceback)")
+        raise typer.Exit(1)
 
     return wrapper
 
@@ -180,13 +211,18 @@ def evaluate(
     console.print(table)
 
 
+FLAG_OF_KEY = {"bodies": "--body"}  # run configuration keys whose option is named otherwise
+
+
 def _study(experiment: str, default_name: str, config_file: Optional[Path], out: Optional[Path],
            resume: bool, overrides: dict, options) -> None:
     """Create (or resume) a run, or a run cut into repetition groups, and evolve it."""
     from dataclasses import asdict
 
+    from voxtai.backend import use_backend
     from voxtai.config import RunConfig, load_config
     from voxtai.launch import finished, split, tasks_of, write_manifest
+    from voxtai.lock import DirectoryLock
     from voxtai.runner import require_new_run_dir
 
     overrides = {k: v for k, v in overrides.items() if v is not None}
@@ -196,8 +232,9 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
         config, tasks = tasks_of(out)
         changed = [k for k, v in overrides.items() if asdict(config).get(k) != v]
         if changed or config_file:
+            flags = [FLAG_OF_KEY.get(k, "--" + k.replace("_", "-")) for k in changed]
             raise VoxtaiError(f"{out}: a resumed run keeps its stored configuration; drop "
-                              f"{', '.join('--' + k.replace('_', '-') for k in changed) or '--config'}")
+                              f"{', '.join(flags) or '--config'}")
         if finished(tasks):
             console.print(f"{out}: this run has already finished; nothing to do")
             return
@@ -209,8 +246,11 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
         config = base.replace(**overrides)
         out = out or Path("results") / f"{default_name}-{config.controller}"
         require_new_run_dir(out)
+        use_backend(config.arch, config.precision)  # refused before anything is written
         if options.reps_per_task is not None:
-            write_manifest(out, config, options.reps_per_task)
+            with DirectoryLock(out):
+                require_new_run_dir(out)
+                write_manifest(out, config, options.reps_per_task)
         tasks = split(config, out, options.reps_per_task)
     _launch(tasks, options)
     console.print(f"finished: {out}/ (fitness.csv, genealogy.csv, genomes/, final/"
@@ -238,6 +278,7 @@ def _evolve(run) -> None:
     """Run an evolution with a rich progress bar: generation, best per repetition, speed, ETA."""
     cfg = run.config
     total = cfg.total_generations
+    run.start()  # a refusal (lock held, logs that do not match the checkpoint) before any progress bar
     with Progress(*Progress.get_default_columns(), TextColumn("{task.fields[info]}"), console=console) as bar:
         name = f"{run.out.name}: {cfg.experiment} {cfg.controller} x{cfg.reps}"
         task = bar.add_task(name, total=total + 1, info="")
@@ -393,8 +434,6 @@ def study(
 
     plan = load_study(config)
     options = _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus)
-    console.print(f"study {config}: {len(plan.runs)} evolution runs"
-                  f"{', then transfer' if plan.transfer else ''}, figures and report -> {out}/")
     made = run_study(plan, out, options, lambda tasks: _launch(tasks, options), console.print)
     console.print(f"figures: {len(made['figures'])} files in {out}/figures/; report: {made['report']}")
 
@@ -440,23 +479,42 @@ def _is_int(token: str) -> bool:
     return token.lstrip("-").isdigit() and not token.startswith("--")
 
 
-# Options that take several values after one flag (`--distance 1 2 3`), with what a value looks like.
+# What a value looks like, for the options that may take several values after one flag.
 MULTI_VALUE = {
     "--batch": _is_int, "--distance": _is_int, "--shots": _is_int, "--generation": _is_int,
     "--precision": lambda t: t in ("f64", "f32"), "--controller": lambda t: t in ("modular", "global"),
 }
 
 
+def _command_options(argv: List[str]) -> dict[str, bool]:
+    """{flag: takes several values} of the subcommand named in argv (empty if none is)."""
+    group = typer.main.get_command(app)
+    name = next((t for t in argv if not t.startswith("-")), None)
+    command = group.commands.get(name) if name else None
+    if command is None:
+        return {}
+    return {opt: bool(getattr(p, "multiple", False)) for p in command.params for opt in getattr(p, "opts", [])
+            if opt.startswith("--")}
+
+
 def expand_multi_value(argv: List[str]) -> List[str]:
-    """Rewrite `--opt a b c` as `--opt a --opt b --opt c` for the options in MULTI_VALUE (Click
-    itself takes one value per flag)."""
+    """Rewrite `--opt a b c` as `--opt a --opt b --opt c` for the subcommand's options that take
+    several values (Click itself takes one value per flag); a one-value option given twice is an
+    error instead of Click's silent last-one-wins."""
+    options = _command_options(argv)
     out: List[str] = []
+    seen: dict[str, int] = {}
     i = 0
     while i < len(argv):
         token = argv[i]
         out.append(token)
         i += 1
-        looks_like = MULTI_VALUE.get(token)
+        flag = token.split("=", 1)[0]
+        if flag in options and not options[flag] and flag != "--help":
+            seen[flag] = seen.get(flag, 0) + 1
+            if seen[flag] == 2:
+                raise VoxtaiError(f"{flag} takes one value; it was given more than once")
+        looks_like = MULTI_VALUE.get(token) if options.get(token) else None
         if looks_like and i < len(argv):
             out.append(argv[i])
             i += 1
@@ -467,8 +525,15 @@ def expand_multi_value(argv: List[str]) -> List[str]:
 
 
 def main(argv: Optional[List[str]] = None):
-    args = expand_multi_value(list(sys.argv[1:] if argv is None else argv))
-    app(args=args, prog_name="voxtai")
+    args = list(sys.argv[1:] if argv is None else argv)
+    if "--debug" in args:  # accepted anywhere, handled by the top-level callback
+        args = ["--debug"] + [a for a in args if a != "--debug"]
+    try:
+        args = expand_multi_value(args)
+    except VoxtaiError as exc:
+        _say_error(str(exc))
+        return 2
+    return app(args=args, prog_name="voxtai")
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -14,6 +15,7 @@ from voxtai.controllers import KINDS
 from voxtai.episodes import FITNESS_KINDS
 from voxtai.errors import VoxtaiError
 from voxtai.mutation import VARIANTS
+from voxtai.sim import MAX_BATCH
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -21,6 +23,10 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 EXPERIMENTS = ("coopt", "fixed")
+MAX_SEED = 2**63 - 1  # TOML's largest integer; numpy and torch generators take every seed up to it
+# Upper bounds on work per run, checked before anything is allocated (the paper: 100 x 16, 5000, 500).
+LIMITS = {"reps": 10_000, "population": 10_000, "newcomers": 10_000, "generations": 10_000_000,
+          "episode_steps": 1_000_000}
 
 
 @dataclass
@@ -70,16 +76,27 @@ class RunConfig:
         for key in ("reps", "generations", "population", "episode_steps", "save_every", "checkpoint_every"):
             if getattr(self, key) < 1:
                 bad(key, "must be at least 1")
+        for key, limit in LIMITS.items():
+            if getattr(self, key) > limit:
+                bad(key, f"is over the limit of {limit:,}")
+        robots = self.reps * (self.population + self.newcomers) * max(1, len(self.bodies))
+        if robots > MAX_BATCH:
+            bad("reps", f"{self.reps} repetitions of {self.population + self.newcomers} individuals"
+                        f"{f' on {len(self.bodies)} bodies' if len(self.bodies) > 1 else ''} make {robots:,} "
+                        f"robots per generation, over the simulator's limit of {MAX_BATCH:,}; "
+                        f"cut the run into groups with --reps-per-task")
         if self.newcomers < 0:
             bad("newcomers", "must be 0 or more")
         if self.first_rep < 0:
             bad("first_rep", "must be 0 or more")
         if self.seed < 0:
             bad("seed", "must be 0 or more")
+        if self.seed + self.first_rep + self.reps - 1 > MAX_SEED:
+            bad("seed", f"seed + repetition index must stay at most 2**63 - 1 = {MAX_SEED}")
         if not 0.0 <= self.mc_ratio <= 1.0:
             bad("mc_ratio", "must be between 0 and 1")
-        if self.controller_sigma < 0:
-            bad("controller_sigma", "must be 0 or more")
+        if not 0.0 <= self.controller_sigma < math.inf:
+            bad("controller_sigma", "must be a finite number, 0 or more")
         if self.body_mutation not in VARIANTS:
             bad("body_mutation", f"choose one of {', '.join(VARIANTS)}")
         if self.fitness not in FITNESS_KINDS:
@@ -127,13 +144,22 @@ def from_dict(data: dict[str, Any], source: str = "config") -> RunConfig:
     return RunConfig(**values).validate()
 
 
+MAX_TOML_BYTES = 1 << 20
+
+
 def read_toml(path: Path, what: str = "config") -> dict[str, Any]:
     """A TOML file as a dict, or a one-line error naming the file."""
     path = Path(path)
     if not path.exists():
         raise VoxtaiError(f"{path}: no such {what} file")
+    if not path.is_file():
+        raise VoxtaiError(f"{path}: not a file (a {what} file is TOML text)")
+    if path.stat().st_size > MAX_TOML_BYTES:
+        raise VoxtaiError(f"{path}: {path.stat().st_size:,} bytes is too large for a {what} file")
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError:
+        raise VoxtaiError(f"{path}: not UTF-8 text (a {what} file is TOML)") from None
     except tomllib.TOMLDecodeError as exc:
         raise VoxtaiError(f"{path}: not valid TOML ({exc})") from None
 

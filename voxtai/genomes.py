@@ -10,23 +10,30 @@ import torch
 from voxtai.controllers import Architecture
 from voxtai.errors import VoxtaiError
 
+MAX_GENOME_FILE_BYTES = 64 << 20  # a paper genome is about 55 kB
+
 
 def load_genome(path: Path, arch: Architecture) -> torch.Tensor:
     path = Path(path)
-    if not path.exists():
+    if not path.is_file():
         raise VoxtaiError(f"{path}: no such genome file")
+    if path.stat().st_size > MAX_GENOME_FILE_BYTES:
+        raise VoxtaiError(f"{path}: {path.stat().st_size:,} bytes is too large for a genome file")
     try:
         if path.suffix == ".npz":
-            with np.load(path) as data:
+            with np.load(path, allow_pickle=False) as data:
                 if "genome" not in data:
                     raise VoxtaiError(f"{path}: the .npz file has no 'genome' array")
                 vector = data["genome"]
         else:
-            vector = np.load(path)
+            vector = np.load(path, allow_pickle=False)
     except VoxtaiError:
         raise
     except Exception as exc:
-        raise VoxtaiError(f"{path}: cannot read genome file ({exc})") from None
+        raise VoxtaiError(f"{path}: cannot read genome file (not a numpy .npy/.npz array file: "
+                          f"{type(exc).__name__})") from None
+    if vector.dtype.kind not in "iuf":
+        raise VoxtaiError(f"{path}: a genome holds real numbers, got {vector.dtype} values")
     vector = np.asarray(vector, dtype=np.float64)
     if vector.ndim != 1:
         raise VoxtaiError(f"{path}: a genome is a flat vector, got shape {vector.shape}")

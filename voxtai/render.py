@@ -18,7 +18,7 @@ import torch  # noqa: E402
 from matplotlib import animation  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 
-from voxtai.body import ACTUATORS, H_ACT, RIGID, SOFT, V_ACT  # noqa: E402
+from voxtai.body import ACTUATORS, H_ACT, RIGID, SOFT, V_ACT, validate_body  # noqa: E402
 from voxtai.controllers import Architecture  # noqa: E402
 from voxtai.episodes import EpisodeConfig, run_episodes  # noqa: E402
 from voxtai.errors import VoxtaiError  # noqa: E402
@@ -139,7 +139,14 @@ def load_individual(source: Path, generation: int | None, rep: int) -> tuple[np.
     if not source.exists():
         raise VoxtaiError(f"{source}: no such genome file")
     try:
-        with np.load(source) as d:
-            return d["bodies"][0].astype(np.int64), str(d["controller"]), torch.from_numpy(d["genome"])
-    except (KeyError, ValueError, OSError) as exc:
-        raise VoxtaiError(f"{source}: not a voxtai genome file ({exc})") from None
+        with np.load(source, allow_pickle=False) as d:
+            bodies, controller, genome = d["bodies"], str(d["controller"]), d["genome"]
+    except (KeyError, ValueError, OSError, EOFError, AttributeError) as exc:
+        raise VoxtaiError(f"{source}: not a voxtai genome file (an .npz from a run's genomes/ folder: "
+                          f"{type(exc).__name__})") from None
+    if bodies.ndim != 3 or len(bodies) < 1:
+        raise VoxtaiError(f"{source}: 'bodies' has shape {bodies.shape}, expected (n, 5, 5)")
+    body = validate_body(bodies[0], f"{source} body", shape=(5, 5))
+    if genome.dtype.kind not in "iuf" or genome.ndim != 1:
+        raise VoxtaiError(f"{source}: 'genome' must be a flat vector of numbers, got {genome.dtype} {genome.shape}")
+    return body, Architecture(controller).kind, torch.from_numpy(genome.astype(np.float64))

@@ -82,12 +82,17 @@ class Parity:
         return self.com_ok and self.length_ok and self.terminated == self.reference_terminated
 
 
+# The recorded fields a case may carry, by their number of dimensions (see tests/data/REFERENCE.md).
+REFERENCE_NDIM = {"pos": 3, "vel": 3, "reward": 1, "done": 1, "ens_envelope": 1, "ens_final_com_x": 1,
+                  "ens_steps": 1}
+
+
 def load_case(path: str | Path) -> Case:
     path = Path(path)
     if not path.exists():
         raise VoxtaiError(f"{path}: no such case file")
     try:
-        with np.load(path) as data:
+        with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
     except Exception as exc:
         raise VoxtaiError(f"{path}: not a readable .npz case file ({exc})") from None
@@ -96,6 +101,14 @@ def load_case(path: str | Path) -> Case:
             raise VoxtaiError(f"{path}: the case has no {key!r} array")
     name = path.stem
     body = validate_body(arrays["body"], name)
+    for key, ndim in REFERENCE_NDIM.items():
+        a = arrays.get(key)
+        if a is not None and (a.ndim != ndim or a.dtype.kind not in "biuf" or (ndim == 3 and a.shape[1] != 2)
+                              or len(a) == 0):
+            raise VoxtaiError(f"{name}: {key!r} has shape {a.shape} and dtype {a.dtype}; expected a "
+                              f"non-empty {ndim}-D numeric array{' (T+1, 2, n_points)' if ndim == 3 else ''}")
+    if arrays["actions"].dtype.kind not in "iuf":
+        raise VoxtaiError(f"{name}: actions must be numbers, got {arrays['actions'].dtype} values")
     actions = np.asarray(arrays["actions"], dtype=np.float64)
     n_act = int(np.isin(body, ACTUATORS).sum())
     if actions.ndim != 2 or actions.shape[1] != n_act or len(actions) == 0:

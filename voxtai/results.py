@@ -4,6 +4,7 @@ the paper's figures need them."""
 from __future__ import annotations
 
 import csv
+import gzip
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,11 +15,31 @@ from voxtai.errors import VoxtaiError
 
 
 @dataclass
+class Genealogy:
+    """The columns of genealogy.csv that the analyses read, one array each (row order kept)."""
+
+    rep: np.ndarray  # int64
+    id: np.ndarray  # int64
+    parent: np.ndarray  # int64, -1 for a random individual
+    mutation: np.ndarray  # str: random | body | controller
+    fitness: np.ndarray  # float64
+    parent_fitness: np.ndarray  # float64
+
+    def __len__(self) -> int:
+        return len(self.id)
+
+
+GENEALOGY_COLUMNS = {"rep": int, "id": int, "parent": int, "mutation": str, "fitness": float,
+                     "parent_fitness": float}
+FITNESS_COLUMNS = ("rep", "gen", "best")
+
+
+@dataclass
 class RunData:
     path: Path
     config: RunConfig
     best: np.ndarray  # (R, G+1) best fitness per repetition and generation
-    genealogy: list[dict]  # rows of genealogy.csv
+    genealogy: Genealogy | None  # None when the run has no genealogy file
 
     @property
     def group(self) -> str:
@@ -29,28 +50,61 @@ class RunData:
         return f"fixed:{c.bodies[0]}" if len(c.bodies) == 1 else "joint"
 
 
+def _csv_rows(path: Path, required, what: str):
+    """Rows of a CSV file (plain or .gz) as dicts, the header checked; one-line errors for bad files."""
+    try:
+        f = gzip.open(path, "rt", newline="") if path.suffix == ".gz" else open(path, newline="")
+        with f:
+            reader = csv.DictReader(f)
+            missing = [c for c in required if c not in (reader.fieldnames or [])]
+            if missing:
+                raise VoxtaiError(f"{path}: not a {what} (no column(s) {', '.join(missing)})")
+            for line, row in enumerate(reader, start=2):
+                if None in row or None in row.values():
+                    raise VoxtaiError(f"{path}: line {line} has {'more' if None in row else 'fewer'} fields "
+                                      f"than the header (a cut or damaged file)")
+                yield line, row
+    except (OSError, EOFError, UnicodeDecodeError, csv.Error) as exc:
+        raise VoxtaiError(f"{path}: cannot read the {what} ({type(exc).__name__}: {exc})") from None
+
+
+def _parse(path: Path, line: int, key: str, value: str, kind):
+    try:
+        return kind(value)
+    except ValueError:
+        raise VoxtaiError(f"{path}: line {line}, {key} = {value!r} is not {'a number' if kind is float else 'an integer'}") from None
+
+
+def load_genealogy(path: Path) -> Genealogy:
+    columns: dict[str, list] = {k: [] for k in GENEALOGY_COLUMNS}
+    for line, row in _csv_rows(path, GENEALOGY_COLUMNS, "genealogy log"):
+        for key, kind in GENEALOGY_COLUMNS.items():
+            columns[key].append(row[key] if kind is str else _parse(path, line, key, row[key], kind))
+    return Genealogy(**{k: np.array(v, dtype=GENEALOGY_COLUMNS[k]) for k, v in columns.items()})
+
+
 def load_run(path: Path) -> RunData:
     path = Path(path)
     if not (path / "config.toml").exists() or not (path / "fitness.csv").exists():
         raise VoxtaiError(f"{path}: not a voxtai run directory (no config.toml and fitness.csv)")
     config = load_config(path / "config.toml")
-    with open(path / "fitness.csv") as f:
-        rows = list(csv.DictReader(f))
+    table = path / "fitness.csv"
+    rows = [(_parse(table, n, "rep", r["rep"], int), _parse(table, n, "gen", r["gen"], int),
+             _parse(table, n, "best", r["best"], float)) for n, r in _csv_rows(table, FITNESS_COLUMNS, "fitness log")]
     if not rows:
         raise VoxtaiError(f"{path}: fitness.csv has no generations yet")
-    reps = sorted({int(r["rep"]) for r in rows})
-    gens = max(int(r["gen"]) for r in rows) + 1
+    reps = sorted({rep for rep, _, _ in rows})
+    gens = max(g for _, g, _ in rows) + 1
+    if min(g for _, g, _ in rows) < 0 or gens > config.total_generations + 1:
+        raise VoxtaiError(f"{table}: generations outside 0..{config.total_generations}")
     best = np.full((len(reps), gens), np.nan)
     index = {rep: i for i, rep in enumerate(reps)}
-    for r in rows:
-        best[index[int(r["rep"])], int(r["gen"])] = float(r["best"])
+    for rep, g, b in rows:
+        best[index[rep], g] = b
     complete = ~np.isnan(best).any(axis=0)  # a running study: keep the generations every rep has
     best = best[:, : int(np.argmin(complete)) if not complete.all() else gens]
-    genealogy = []
-    if (path / "genealogy.csv").exists():
-        with open(path / "genealogy.csv") as f:
-            genealogy = list(csv.DictReader(f))
-    return RunData(path, config, best, genealogy)
+    logs = [p for p in (path / "genealogy.csv", path / "genealogy.csv.gz") if p.exists()]
+    return RunData(path, config, best, load_genealogy(logs[0]) if logs else None)
 
 
 def find_runs(paths: list[Path]) -> tuple[list[RunData], list[Path]]:
@@ -74,15 +128,20 @@ def find_runs(paths: list[Path]) -> tuple[list[RunData], list[Path]]:
     return runs, tables
 
 
+TRANSFER_INTS = ("rep", "generation", "distance", "neighbour")
+TRANSFER_FLOATS = ("f_original", "f_zero", "f_one", "rel_zero", "rel_one")
+
+
 def load_transfer(path: Path) -> list[dict]:
-    with open(path) as f:
-        rows = list(csv.DictReader(f))
-    numeric = ("rep", "generation", "distance", "neighbour")
-    for r in rows:
-        for k in numeric:
-            r[k] = int(r[k])
-        for k in ("f_original", "f_zero", "f_one", "rel_zero", "rel_one"):
-            r[k] = float(r[k])
+    """The rows of a transfer table, numbers parsed; an empty, cut or foreign file is refused."""
+    path = Path(path)
+    rows = []
+    for line, r in _csv_rows(path, ("run", "controller", *TRANSFER_INTS, *TRANSFER_FLOATS), "transfer table"):
+        for k in TRANSFER_INTS:
+            r[k] = _parse(path, line, k, r[k], int)
+        for k in TRANSFER_FLOATS:
+            r[k] = _parse(path, line, k, r[k], float)
+        rows.append(r)
     return rows
 
 

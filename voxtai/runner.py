@@ -20,6 +20,7 @@ missing, shorter or different from what the checkpoint recorded is refused, neve
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import time
 from pathlib import Path
@@ -63,6 +64,7 @@ class Run:
         self.config = config
         self.evolution = Evolution(config)  # loads and checks the fixed bodies
         self.lock = DirectoryLock(self.out)
+        self._resume_point: tuple[int, list[Repetition]] | None = None  # set by start()
 
     # ---- opening ----
     @classmethod
@@ -185,22 +187,43 @@ class Run:
                     raise VoxtaiError(f"{genome}: missing, {why}")
 
     # ---- the loop ----
+    def start(self) -> None:
+        """Take the directory's lock and load where the run stands (checkpoint and logs checked), so
+        that every refusal comes before any progress is shown or any generation runs."""
+        try:
+            with self._disk_errors():
+                self.lock.acquire()
+                if self._resume_point is None and not self.finished:
+                    self._resume_point = self._restore()
+        except BaseException:
+            self.lock.release()
+            raise
+
     def run(self, progress: Callable[[dict], None] | None = None) -> None:
         """Evolve to the last generation, holding the directory's lock throughout."""
-        with self.lock:
-            if self.finished:
-                return
-            try:
-                self._run(progress)
-            except OSError as exc:  # full or read-only disk, a vanished directory
-                where = exc.filename or self.out
-                raise VoxtaiError(f"{where}: cannot write ({exc.strerror or exc}); the run keeps its last "
-                                  f"checkpoint: make room and continue with --resume --out {self.out}") from None
+        try:
+            self.start()
+            if not self.finished:
+                with self._disk_errors():
+                    self._run(progress)
+        finally:
+            self._resume_point = None
+            self.lock.release()
+
+    @contextlib.contextmanager
+    def _disk_errors(self):
+        """A full or read-only disk, or a vanished directory, as one line saying how to go on."""
+        try:
+            yield
+        except OSError as exc:
+            where = exc.filename or self.out
+            raise VoxtaiError(f"{where}: cannot write ({exc.strerror or exc}); the run keeps its last "
+                              f"checkpoint: make room and continue with --resume --out {self.out}") from None
 
     def _run(self, progress) -> None:
         (self.out / "RUNNING").touch()
         cfg = self.config
-        done, reps = self._restore()
+        done, reps = self._resume_point
         if done < 0:  # generation 0: random individuals
             indices = range(cfg.first_rep, cfg.first_rep + cfg.reps)
             reps = [Repetition.start(k, cfg.seed + k) for k in indices]

@@ -21,6 +21,9 @@ from voxtai.errors import VoxtaiError
 from voxtai.mesh import VOXEL_SIZE, build_mesh
 
 
+MAX_BATCH = 1 << 17  # robots per simulator batch: about 5 GB of state and controllers at the most
+
+
 def local_array_sizes(rows: int, cols: int) -> tuple[int, int, int]:
     """Upper bounds on points, edges and voxels of any body in a rows x cols box.
 
@@ -30,11 +33,27 @@ def local_array_sizes(rows: int, cols: int) -> tuple[int, int, int]:
     return (rows + 1) * (cols + 1) + (rows - 1) * (cols - 1), 6 * rows * cols, rows * cols
 
 
+def _require_real(values, name: str):
+    """Real-valued numbers (int or float), as an array or tensor; strings, objects, complex refused."""
+    if torch.is_tensor(values):
+        ok = values.dtype.is_floating_point or not (values.dtype.is_complex or values.dtype == torch.bool)
+        kind = str(values.dtype)
+    else:
+        values = np.asarray(values)
+        ok, kind = values.dtype.kind in "iuf", str(values.dtype)
+    if not ok:
+        raise VoxtaiError(f"{name}: target ratios must be real numbers, got {kind} values")
+    return values
+
+
 class BatchSim:
     def __init__(self, bodies: Sequence, names: Sequence[str] | None = None, arch: str = "cpu",
                  precision: str = "f64"):
         if len(bodies) == 0:
             raise VoxtaiError("a batch needs at least one body")
+        if len(bodies) > MAX_BATCH:
+            raise VoxtaiError(f"a batch of {len(bodies):,} robots is over the limit of {MAX_BATCH:,} per "
+                              f"simulator batch")
         self.names = list(names) if names is not None else [f"body {i}" for i in range(len(bodies))]
         if len(self.names) != len(bodies):
             raise VoxtaiError(f"{len(self.names)} names for {len(bodies)} bodies")
@@ -80,6 +99,8 @@ class BatchSim:
         """Actions as a (B, max_actuators) tensor on the device; a list of per-robot arrays is padded."""
         dev, dt = self.backend.device, self.backend.dtype
         if isinstance(actions, (list, tuple)):
+            for r, a in enumerate(actions):
+                _require_real(a, f"{self.names[r]}: actions" if r < len(self.names) else "actions")
             if len(actions) != self.batch_size:
                 raise VoxtaiError(f"got actions for {len(actions)} robots, the batch has {self.batch_size}")
             padded = torch.zeros((self.batch_size, max(self.max_actuators, 1)), dtype=dt, device=dev)
@@ -92,7 +113,7 @@ class BatchSim:
                 padded[r, : a.shape[0]] = a.to(device=dev, dtype=dt)
             actions = padded
         else:
-            actions = torch.as_tensor(actions)
+            actions = torch.as_tensor(_require_real(actions, "actions"))
             if actions.shape != (self.batch_size, self.max_actuators):
                 raise VoxtaiError(
                     f"action array has shape {tuple(actions.shape)}, expected "

@@ -90,23 +90,21 @@ def plateau_share(curves: np.ndarray) -> float:
 def body_shares(run: RunData) -> tuple[np.ndarray, np.ndarray]:
     """Per repetition, the share of BODY among successful mutations (child > parent, strictly):
     (a) along the champion's lineage back to its random founder, (b) over the whole run."""
+    g = run.genealogy
     lineage, population = [], []
-    reps: dict[int, dict[int, dict]] = {}
-    for r in run.genealogy:
-        reps.setdefault(int(r["rep"]), {})[int(r["id"])] = r
-    for rows in reps.values():
-        def successful(r):
-            return r["mutation"] in ("body", "controller") and float(r["fitness"]) > float(r["parent_fitness"])
-
-        wins = [r for r in rows.values() if successful(r)]
-        population.append(np.mean([r["mutation"] == "body" for r in wins]) if wins else np.nan)
-        champion = max(rows.values(), key=lambda r: (float(r["fitness"]), -int(r["id"])))
-        chain, node = [], champion
-        while int(node["parent"]) >= 0:
+    for rep in np.unique(g.rep):
+        at = np.flatnonzero(g.rep == rep)
+        ids, parents, kinds = g.id[at], g.parent[at], g.mutation[at]
+        wins = np.isin(kinds, ("body", "controller")) & (g.fitness[at] > g.parent_fitness[at])
+        population.append(np.mean(kinds[wins] == "body") if wins.any() else np.nan)
+        row_of = dict(zip(ids.tolist(), range(len(ids))))
+        node = int(np.lexsort((ids, -g.fitness[at]))[0])  # the fittest, the earliest-born among equals
+        chain = []
+        while parents[node] >= 0:
             chain.append(node)
-            node = rows[int(node["parent"])]
-        wins = [r for r in chain if successful(r)]
-        lineage.append(np.mean([r["mutation"] == "body" for r in wins]) if wins else np.nan)
+            node = row_of[int(parents[node])]
+        chain_wins = kinds[chain][wins[chain]] if chain else kinds[:0]
+        lineage.append(np.mean(chain_wins == "body") if len(chain_wins) else np.nan)
     return np.array(lineage), np.array(population)
 
 

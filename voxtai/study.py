@@ -18,6 +18,7 @@ from voxtai.body import NAMED_BODIES
 from voxtai.config import RunConfig, from_dict, read_toml
 from voxtai.controllers import KINDS
 from voxtai.errors import VoxtaiError
+from voxtai.lock import DirectoryLock
 
 SECTIONS = ("controllers", "coopt", "fixed", "joint", "transfer")
 TRANSFER_KEYS = {"distances": [1, 2, 3, 4, 5], "neighbours": 20, "generations": [], "seed": 0}
@@ -57,26 +58,56 @@ def load_study(path: Path) -> StudyPlan:
                 runs.append((f"joint-{c}", from_dict(
                     {"bodies": list(NAMED_BODIES), **settings, "experiment": "fixed", "controller": c},
                     f"{path} [joint]")))
-    transfer = None
-    if "transfer" in data:
-        bad = sorted(set(data["transfer"]) - set(TRANSFER_KEYS))
-        if bad:
-            raise VoxtaiError(f"{path} [transfer]: unknown key(s) {', '.join(bad)}; known: {', '.join(TRANSFER_KEYS)}")
-        transfer = {**TRANSFER_KEYS, **data["transfer"]}
-        if any(not isinstance(d, int) or d < 1 for d in transfer["distances"]):
-            raise VoxtaiError(f"{path} [transfer]: distances must be integers >= 1")
+    transfer = _transfer_settings(data["transfer"], path, runs) if "transfer" in data else None
     return StudyPlan(runs, transfer, controllers)
+
+
+def _transfer_settings(section, path: Path, runs: list[tuple[str, RunConfig]]) -> dict:
+    """The [transfer] section, every key checked now rather than after hours of evolution."""
+    where = f"{path} [transfer]"
+    if not isinstance(section, dict):
+        raise VoxtaiError(f"{path}: transfer must be a section ([transfer]), not a value")
+    bad = sorted(set(section) - set(TRANSFER_KEYS))
+    if bad:
+        raise VoxtaiError(f"{where}: unknown key(s) {', '.join(bad)}; known: {', '.join(TRANSFER_KEYS)}")
+    t = {**TRANSFER_KEYS, **section}
+
+    def whole(v, least):
+        return isinstance(v, int) and not isinstance(v, bool) and v >= least
+
+    if not isinstance(t["distances"], list) or not t["distances"] or not all(whole(d, 1) for d in t["distances"]):
+        raise VoxtaiError(f"{where}: distances = {t['distances']!r}: a list of integers >= 1")
+    if not whole(t["neighbours"], 1):
+        raise VoxtaiError(f"{where}: neighbours = {t['neighbours']!r}: an integer >= 1")
+    if not whole(t["seed"], 0):
+        raise VoxtaiError(f"{where}: seed = {t['seed']!r}: an integer >= 0")
+    if not isinstance(t["generations"], list) or not all(whole(g, 0) for g in t["generations"]):
+        raise VoxtaiError(f"{where}: generations = {t['generations']!r}: a list of integers >= 0")
+    for name, c in runs:
+        if c.experiment != "coopt":
+            continue
+        unsaved = [g for g in t["generations"]
+                   if g > c.total_generations or (g % c.save_every and g != c.total_generations)]
+        if unsaved:
+            raise VoxtaiError(f"{where}: generations {unsaved} are not saved by {name} (save_every = "
+                              f"{c.save_every}, last generation {c.total_generations})")
+    return t
 
 
 def run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announce: Callable[[str], None]) -> dict:
     """Every evolution run of the plan as tasks (launch_runs(tasks) runs them, with progress),
-    then the transfer study, the figures and the report."""
+    then the transfer study, the figures and the report. One study process per directory."""
+    with DirectoryLock(Path(out)):
+        announce(f"study: {len(plan.runs)} evolution runs{', then transfer' if plan.transfer else ''}, "
+                 f"figures and report -> {out}/")
+        return _run_study(plan, Path(out), options, launch_runs, announce)
+
+
+def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announce: Callable[[str], None]) -> dict:
     from voxtai.launch import (MANIFEST, launch, read_manifest, run_transfer_task, split, split_transfer,
                                tasks_of, write_manifest)
     from voxtai.transfer import merge_parts
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     tasks = []
     for name, config in plan.runs:
         path = out / name
