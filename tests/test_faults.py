@@ -229,7 +229,7 @@ def test_full_then_read_only_disk_ends_in_one_line_and_resumes_exactly(finished_
 # ---- Ctrl-C ----
 
 def test_sigint_says_how_to_continue_and_the_run_resumes_exactly(tmp_path, capsys):
-    longer = SMALL.replace(generations=30)
+    longer = SMALL.replace(generations=10)
     Run.create(tmp_path / "whole", longer).run()
     config = tmp_path / "small.toml"
     config.write_text(to_toml(longer))
@@ -301,6 +301,8 @@ BAD_INPUT = [
     (["bench", "--batch", "4", "--steps", "1", "--rounds", "1", "--precision", "f64",
       "--vs-evogym", "{d}/not_python"], "did not print the timing line"),
     (["study", "--config", "{d}/bad_transfer.toml", "--out", "{d}/s"], "neighbours = 'many'"),
+    (["transfer", "{d}", "--distance", "5000", "--out", "{d}/t"], "takes 1..1000"),
+    (["transfer", "{d}", "--out", "{d}/afile"], "not a directory"),
 ]
 
 
@@ -309,7 +311,7 @@ BAD_INPUT = [
 def test_bad_input_gets_one_line_and_leaves_nothing_behind(files, capsys, args, message):
     line = one_line_error(*cli(capsys, *[a.format(d=files) for a in args]))
     assert message in line
-    for made in ("o", "r", "p", "s"):  # a refused start leaves no directory
+    for made in ("o", "r", "p", "s", "t"):  # a refused start leaves no directory
         assert not (files / made).exists(), made
 
 

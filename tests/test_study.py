@@ -37,7 +37,7 @@ def test_tiny_study_end_to_end_then_nothing_to_redo(tmp_path):
     rows = (out / "transfer" / "transfer.csv").read_text().splitlines()
     assert len(rows) == 1 + (2 * 2 * 2 + 2 * 2) * 2  # coopt: 2 reps x 2 gens x 2 ctrl; fixed: 2 reps x 2 ctrl
     for stem in ("fig3_coopt", "fig6_fixed", "fig7_joint", "fig8_transfer_fixed", "fig9_transfer_coopt",
-                 "fig10_mutations"):
+                 "fig10_mutations", "fig4_gaits"):
         assert (out / "figures" / f"{stem}.png").exists(), stem
     assert (out / "report.md").exists() and (out / "report.csv").exists()
     again = CliRunner().invoke(app, ["study", "--config", str(config), "--out", str(out)])

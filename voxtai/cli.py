@@ -377,23 +377,43 @@ def transfer(
     slurm_gpus: int = _SLURM_GPUS,
 ):
     """Zero- and one-shot transfer of run champions to mutated bodies (paper 4.4, Figs. 8-9)."""
-    from voxtai.transfer import load_sources, summary, transfer_study, write_rows
+    from voxtai.transfer import summary
 
-    if any(d < 1 for d in distance):
-        raise VoxtaiError(f"--distance must be 1 or more, got {sorted(set(d for d in distance if d < 1))}")
-    if neighbours < 1:
-        raise VoxtaiError("--neighbours must be at least 1")
+    from voxtai.lock import DirectoryLock
+    from voxtai.transfer import MAX_DISTANCE, MAX_NEIGHBOURS
+
+    if any(not 1 <= d <= MAX_DISTANCE for d in distance):
+        raise VoxtaiError(f"--distance takes 1..{MAX_DISTANCE}, got {sorted(set(distance))}")
+    if not 1 <= neighbours <= MAX_NEIGHBOURS:
+        raise VoxtaiError(f"--neighbours takes 1..{MAX_NEIGHBOURS:,}, got {neighbours}")
     if not set(shots) <= {0, 1} or not shots:
         raise VoxtaiError("--shots takes 0 and/or 1")
+    if out.exists() and not out.is_dir():
+        raise VoxtaiError(f"{out}: exists and is not a directory; choose another --out")
     options = _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus)
+    with DirectoryLock(out):
+        rows, path = _transfer(runs, sorted(set(distance)), neighbours, shots, generation, seed, out, arch, options)
+    table = Table(title="mean relative change in fitness")
+    for col in ("controller", "distance", "zero-shot", "one-shot", "samples"):
+        table.add_column(col, justify="right")
+    for (controller, d), (z, o, n) in summary(rows).items():
+        table.add_row(controller, str(d), f"{z:+.3f}", f"{o:+.3f}", str(n))
+    console.print(table)
+    console.print(f"written to {path}")
+
+
+def _transfer(runs, distance, neighbours, shots, generation, seed, out, arch, options):
+    """The transfer rows, computed here with a progress bar or as launcher tasks; written to out/."""
+    from voxtai.transfer import load_sources, transfer_study, write_rows
+
     path = out / "transfer.csv"
     if options.distributed:  # slices of sources as tasks, each writing a part; merged in order
         from voxtai.launch import launch, run_transfer_task, split_transfer
         from voxtai.results import load_transfer
         from voxtai.transfer import merge_parts
 
-        tasks = split_transfer(runs, generation, sorted(set(distance)), neighbours, shots, seed, out, reps_per_task)
-        with console.status(f"transfer: {len(tasks)} task(s) on {launcher}"):
+        tasks = split_transfer(runs, generation, distance, neighbours, shots, seed, out, options.reps_per_task)
+        with console.status(f"transfer: {len(tasks)} task(s) on {options.launcher}"):
             parts = launch(tasks, options, fn=run_transfer_task)
         merge_parts([Path(p) for p in parts], path)
         rows = load_transfer(path)
@@ -405,16 +425,9 @@ def transfer(
             def report(done, total):
                 bar.update(task, completed=done, total=total)
 
-            rows = transfer_study(sources, sorted(set(distance)), neighbours, tuple(shots), seed,
-                                  arch=arch, progress=report)
+            rows = transfer_study(sources, distance, neighbours, tuple(shots), seed, arch=arch, progress=report)
         write_rows(path, rows)
-    table = Table(title="mean relative change in fitness")
-    for col in ("controller", "distance", "zero-shot", "one-shot", "samples"):
-        table.add_column(col, justify="right")
-    for (controller, d), (z, o, n) in summary(rows).items():
-        table.add_row(controller, str(d), f"{z:+.3f}", f"{o:+.3f}", str(n))
-    console.print(table)
-    console.print(f"written to {path}")
+    return rows, path
 
 
 @app.command()

@@ -74,20 +74,62 @@ def frame_indices(gait: Gait, interval: int) -> np.ndarray:
     return np.unique([int(np.argmin(np.abs(gait.steps - w))) for w in wanted])
 
 
-def gait_strip(gait: Gait, path: Path, interval: int = 50) -> int:
-    """Overlay frames every `interval` steps, older ones fainter, moving left to right."""
+def draw_strip(ax, gait: Gait, interval: int) -> int:
+    """Overlay frames every `interval` steps on `ax`, older ones fainter, moving left to right."""
     picks = frame_indices(gait, interval)
-    fig, ax = plt.subplots(figsize=(10, 2.4))
     for n, f in enumerate(picks):
         alpha = 0.25 + 0.75 * (n + 1) / len(picks)
         poly = PolyCollection(gait.polygons[f], facecolors=voxel_colours(gait.materials, gait.volumes[f]),
                               edgecolors="white", linewidths=0.3, alpha=alpha)
         ax.add_collection(poly)
     _frame_axes(ax, gait, picks)
-    ax.set_title(f"gait: {len(picks)} frames, every {interval} steps")
+    return len(picks)
+
+
+def gait_strip(gait: Gait, path: Path, interval: int = 50) -> int:
+    fig, ax = plt.subplots(figsize=(10, 2.4))
+    frames = draw_strip(ax, gait, interval)
+    ax.set_title(f"gait: {frames} frames, every {interval} steps")
     fig.savefig(path, dpi=150, bbox_inches="tight")
     plt.close(fig)
-    return len(picks)
+    return frames
+
+
+def best_champions(run_dirs: list[Path], count: int) -> list[Path]:
+    """The `count` fittest final champions (last saved genome of each repetition) among the runs."""
+    from voxtai.transfer import saved_generations
+
+    found = []
+    for run in run_dirs:
+        saved = saved_generations(run) if (run / "genomes").is_dir() else []
+        if saved:
+            for path in sorted((run / "genomes").glob(f"rep*_gen{saved[-1]:05d}.npz")):
+                with np.load(path, allow_pickle=False) as d:
+                    found.append((float(d["fitness"]), str(path), path))
+    return [p for _, _, p in sorted(found, key=lambda t: (-t[0], t[1]))[:count]]
+
+
+def champion_strips(run_dirs: list[Path], out: Path, count: int = 3, interval: int = 50) -> list[Path]:
+    """The paper's Fig. 4: gait strips of the fittest champions (PNG and PDF); none if no genomes."""
+    champions = best_champions(run_dirs, count)
+    if not champions:
+        return []
+    fig, axes = plt.subplots(len(champions), 1, figsize=(10, 2.2 * len(champions)), squeeze=False)
+    for ax, path in zip(axes[:, 0], champions):
+        body, controller, genome = load_individual(path, None, 0)
+        gait = record_gait(body, controller, genome)
+        with np.load(path, allow_pickle=False) as d:
+            label = f"{path.parent.parent.name} rep {int(d['rep'])}, gen {int(d['generation'])}: fitness {float(d['fitness']):.2f}"
+        draw_strip(ax, gait, interval)
+        ax.set_title(label, fontsize=9)
+    fig.suptitle(f"Fig. 4: the {len(champions)} fittest co-optimised champions, frames every {interval} steps")
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    made = [out / "fig4_gaits.png", out / "fig4_gaits.pdf"]
+    for p in made:
+        fig.savefig(p, dpi=150, bbox_inches="tight")
+    plt.close(fig)
+    return made
 
 
 def _frame_axes(ax, gait: Gait, picks) -> None:

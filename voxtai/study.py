@@ -147,12 +147,15 @@ def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, annou
 def plot_results(paths: list[Path], figure_dir: Path, report_dir: Path) -> dict:
     """The figures and the statistics report from whichever runs and transfer tables `paths` hold."""
     from voxtai.figures import all_figures
+    from voxtai.render import champion_strips
     from voxtai.results import find_runs, load_transfer
     from voxtai.stats import report, write_report
 
     runs, tables = find_runs(paths)
     rows = [r for tab in tables for r in load_transfer(tab)]
     figures = all_figures(runs, rows, figure_dir)
+    modular_coopt = [r.path for r in runs if r.group == "coopt" and r.config.controller == "modular"]
+    figures += champion_strips(modular_coopt, figure_dir)
     md, csv_path = write_report(report(runs, rows), report_dir)
     return {"runs": runs, "tables": tables, "figures": figures, "report": md, "report_csv": csv_path}
 

@@ -32,6 +32,8 @@ from voxtai.mutation import mutate_body, mutate_controllers
 ONE_SHOT_CHILDREN = 16
 MAX_BATCH = 4096  # robots per simulator batch (controller weights dominate memory)
 MAX_TRIES = 200  # attempts per wanted neighbour before giving up on distinctness
+MAX_DISTANCE = 1000  # body mutations per neighbour
+MAX_NEIGHBOURS = 10_000  # per source and distance
 
 CSV_HEADER = ["run", "rep", "generation", "controller", "source_body", "distance", "neighbour",
               "neighbour_body", "f_original", "f_zero", "f_one", "rel_zero", "rel_one"]
