@@ -1,3 +1,4 @@
+import pytest
 from typer.testing import CliRunner
 
 from voxtai.cli import app
@@ -25,12 +26,20 @@ generations = [1, 2]
 """
 
 
-def test_tiny_study_end_to_end_then_nothing_to_redo(tmp_path):
-    config = tmp_path / "tiny.toml"
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    """(study file, study directory) of the tiny study, run once."""
+    root = tmp_path_factory.mktemp("tiny")
+    config = root / "tiny.toml"
     config.write_text(TINY)
-    out = tmp_path / "study"
+    out = root / "study"
     result = CliRunner().invoke(app, ["study", "--config", str(config), "--out", str(out)])
     assert result.exit_code == 0, result.output
+    return config, out
+
+
+def test_tiny_study_end_to_end_then_nothing_to_redo(tiny_study):
+    config, out = tiny_study
     for name in ("coopt-modular", "coopt-global", "fixed-worm-modular", "fixed-worm-global", "joint-modular",
                  "joint-global"):
         assert (out / name / "FINISHED").exists(), name
@@ -52,3 +61,17 @@ def test_study_config_errors(tmp_path):
     bad.write_text("controllers = ['hybrid']\n")
     result = CliRunner().invoke(app, ["study", "--config", str(bad), "--out", str(tmp_path / "o")])
     assert result.exit_code == 1 and "controllers" in result.output
+
+
+def test_a_published_study_plots_to_the_same_report(tiny_study, tmp_path):
+    _, out = tiny_study
+    published = tmp_path / "published"
+    result = CliRunner().invoke(app, ["publish", str(out), "--out", str(published)])
+    assert result.exit_code == 0, result.output
+    assert not list(published.rglob("checkpoint*")) and list(published.rglob("genealogy.csv.gz"))
+    assert not list(published.rglob("genealogy.csv"))
+    replot = tmp_path / "replot"
+    result = CliRunner().invoke(app, ["plot", str(published), "--out", str(replot)])
+    assert result.exit_code == 0, result.output
+    assert (replot / "report.csv").read_text() == (out / "report.csv").read_text()
+    assert (replot / "fig4_gaits.png").exists() and (replot / "fig9_transfer_coopt.png").exists()

@@ -467,6 +467,20 @@ def plot(
 
 @app.command()
 @one_line_errors
+def publish(
+    study_dir: Path = typer.Argument(..., help="a finished study (voxtai study --out DIR)"),
+    out: Path = typer.Option(..., "--out", help="new directory for the data-only copy"),
+):
+    """A finished study's data-only copy (logs, genealogy.csv.gz, champions, figures, report) that
+    voxtai plot reads back; no checkpoints."""
+    from voxtai.publish import publish as publish_study, size_mb
+
+    written = publish_study(study_dir, out)
+    console.print(f"{out}/: {len(written)} files, {size_mb(written):.1f} MB")
+
+
+@app.command()
+@one_line_errors
 def render(
     source: Path = typer.Argument(..., help="a run directory or a genome file (genomes/*.npz)"),
     out: Path = typer.Option(..., "--out", help="FILE.png (gait strip) or FILE.gif (animation)"),

@@ -19,6 +19,7 @@ from matplotlib import animation  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 
 from voxtai.body import ACTUATORS, H_ACT, RIGID, SOFT, V_ACT, validate_body  # noqa: E402
+from voxtai.config import load_config  # noqa: E402
 from voxtai.controllers import Architecture  # noqa: E402
 from voxtai.episodes import EpisodeConfig, run_episodes  # noqa: E402
 from voxtai.errors import VoxtaiError  # noqa: E402
@@ -117,7 +118,8 @@ def champion_strips(run_dirs: list[Path], out: Path, count: int = 3, interval: i
     fig, axes = plt.subplots(len(champions), 1, figsize=(10, 2.2 * len(champions)), squeeze=False)
     for ax, path in zip(axes[:, 0], champions):
         body, controller, genome = load_individual(path, None, 0)
-        gait = record_gait(body, controller, genome)
+        config = load_config(path.parent.parent / "config.toml")  # the run's episode length and precision
+        gait = record_gait(body, controller, genome, steps=config.episode_steps, precision=config.precision)
         with np.load(path, allow_pickle=False) as d:
             label = f"{path.parent.parent.name} rep {int(d['rep'])}, gen {int(d['generation'])}: fitness {float(d['fitness']):.2f}"
         draw_strip(ax, gait, interval)

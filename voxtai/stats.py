@@ -184,8 +184,21 @@ def report(runs: list[RunData], transfer_rows: list[dict]) -> list[Row]:
     return rows
 
 
-def transfer_source_group(row: dict, run_groups: dict[str, str]) -> str:
-    group = run_groups.get(row["run"], "")
+def _groups_by_path_suffix(runs: list[RunData]) -> dict[tuple[str, ...], str]:
+    """Each run's group under every trailing part of its path that no other run shares: transfer
+    tables name runs by the path they were given, which a copied or published study changes."""
+    seen: dict[tuple[str, ...], set[str]] = {}
+    for r in runs:
+        parts = r.path.resolve().parts
+        for k in range(1, len(parts) + 1):
+            seen.setdefault(parts[-k:], set()).add(str(r.path.resolve()))
+    return {suffix: next(r.group for r in runs if str(r.path.resolve()) in paths)
+            for suffix, paths in seen.items() if len(paths) == 1}
+
+
+def transfer_source_group(row: dict, groups_by_suffix: dict[tuple[str, ...], str]) -> str:
+    parts = Path(row["run"]).parts
+    group = next((groups_by_suffix[parts[-k:]] for k in range(len(parts), 0, -1) if parts[-k:] in groups_by_suffix), "")
     if group.startswith("fixed:"):
         return group
     return f"coopt gen {row['generation']}" if group == "coopt" else group or "unknown"
@@ -193,12 +206,10 @@ def transfer_source_group(row: dict, run_groups: dict[str, str]) -> str:
 
 def transfer_groups(rows: list[dict], runs: list[RunData]) -> dict[tuple[str, int], tuple[dict, dict]]:
     """{(source group, distance): ({controller: zero-shot changes}, {controller: one-shot changes})}."""
-    run_groups = {str(r.path): r.group for r in runs}
-    for r in runs:  # transfer tables name runs by the path they were given
-        run_groups.setdefault(str(r.path.resolve()), r.group)
+    groups_by_suffix = _groups_by_path_suffix(runs)
     out: dict[tuple[str, int], tuple[dict, dict]] = {}
     for row in rows:
-        key = (transfer_source_group(row, run_groups), row["distance"])
+        key = (transfer_source_group(row, groups_by_suffix), row["distance"])
         zero, one = out.setdefault(key, ({}, {}))
         zero.setdefault(row["controller"], []).append(row["rel_zero"])
         one.setdefault(row["controller"], []).append(row["rel_one"])
