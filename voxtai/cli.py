@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import sys
+import time
 from pathlib import Path
 from typing import List, Optional
 
@@ -274,21 +275,40 @@ def _launch(tasks, options) -> None:
         launch(tasks, options, monitor)
 
 
+LOG_EVERY_S = 60.0  # without a terminal (a background run's log): one progress line a minute
+
+
 def _evolve(run) -> None:
-    """Run an evolution with a rich progress bar: generation, best per repetition, speed, ETA."""
+    """Run an evolution with a rich progress bar (generation, best per repetition, speed, ETA), or
+    without a terminal with a plain progress line every LOG_EVERY_S seconds and at the end."""
     cfg = run.config
     total = cfg.total_generations
     run.start()  # a refusal (lock held, logs that do not match the checkpoint) before any progress bar
+    name = f"{run.out.name}: {cfg.experiment} {cfg.controller} x{cfg.reps}"
+
+    def info(p) -> str:
+        return (f"gen {p['generation']}/{total}  best mean {p['best_mean']:.3f} max {p['best_max']:.3f}  "
+                f"{p['robot_steps_per_s']:,.0f} robot-steps/s")
+
+    if not console.is_terminal:
+        first, last = {}, [0.0]
+
+        def log_line(p):
+            now = time.monotonic()
+            first.setdefault("at", (now, p["generation"]))
+            if now - last[0] < LOG_EVERY_S and p["generation"] != total:
+                return
+            last[0] = now
+            t0, g0 = first["at"]
+            per_gen = (now - t0) / max(p["generation"] - g0, 1)
+            eta = f", about {(total - p['generation']) * per_gen / 60:.0f} min left" if p["generation"] > g0 else ""
+            console.print(f"{time.strftime('%H:%M:%S')} {name}: {info(p)}, {per_gen:.1f} s/gen{eta}", soft_wrap=True)
+
+        run.run(log_line)
+        return
     with Progress(*Progress.get_default_columns(), TextColumn("{task.fields[info]}"), console=console) as bar:
-        name = f"{run.out.name}: {cfg.experiment} {cfg.controller} x{cfg.reps}"
         task = bar.add_task(name, total=total + 1, info="")
-
-        def report(p):
-            bar.update(task, completed=p["generation"] + 1,
-                       info=f"gen {p['generation']}/{total}  best mean {p['best_mean']:.3f} "
-                            f"max {p['best_max']:.3f}  {p['robot_steps_per_s']:,.0f} robot-steps/s")
-
-        run.run(report)
+        run.run(lambda p: bar.update(task, completed=p["generation"] + 1, info=info(p)))
 
 
 _CONFIG = typer.Option(None, "--config", help="TOML file (configs/*.toml); options override it")
