@@ -156,18 +156,22 @@ def replay(cases: list[Case], arch: str = "cpu", precision: str = "f64") -> list
     return out
 
 
+def short_horizon(reference: dict[str, np.ndarray]) -> int:
+    """Steps that the short-horizon criterion checks: half the chaos onset, else the episode."""
+    steps = len(reference["pos"]) - 1
+    envelope = reference.get("ens_envelope")
+    if envelope is not None and (envelope > ONSET_THRESHOLD).any():
+        return min(int(np.argmax(envelope > ONSET_THRESHOLD)) // 2, steps)
+    return steps  # EvoGym never diverges from itself: the whole episode
+
+
 def parity(case: Case, ours: Trajectory) -> Parity | None:
     """Judge a replay against EvoGym's recording; None when the case holds no recording."""
     ref = case.reference
     if "pos" not in ref:
         return None
     ref_pos = ref["pos"]
-    envelope = ref.get("ens_envelope")
-    if envelope is not None and (envelope > ONSET_THRESHOLD).any():
-        horizon = int(np.argmax(envelope > ONSET_THRESHOLD)) // 2
-    else:  # EvoGym never diverges from itself: the whole episode
-        horizon = len(ref_pos) - 1
-    common = min(horizon, len(ref_pos) - 1, len(ours.pos) - 1)
+    common = min(short_horizon(ref), len(ours.pos) - 1)
     if ours.pos.shape[2] != ref_pos.shape[2]:
         raise VoxtaiError(f"{case.name}: EvoGym recorded {ref_pos.shape[2]} points, the mesh has {ours.pos.shape[2]}")
     short_error = float(np.abs(ours.pos[: common + 1] - ref_pos[: common + 1]).max())

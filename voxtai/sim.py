@@ -65,16 +65,28 @@ class BatchSim:
     def batch_size(self) -> int:
         return len(self.meshes)
 
-    def reset(self) -> None:
-        """Walker-v0 reset: rest positions, zero velocities, goals and rest lengths at build length."""
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        """Walker-v0 reset: rest positions, zero velocities, goals and rest lengths at build length.
+
+        With a (B,) bool `mask`, only those robots restart (a vector env's autoreset)."""
         t = self.topology
-        self.pos.copy_(t.rest_pos)
-        self.pos_last.copy_(t.rest_pos)
-        self.vel.zero_()
-        self.vel_true.zero_()
-        self.status.zero_()
-        self.metrics.zero_()
-        kernels.measure_start(self.pos, self.topology.n_points, self.metrics)
+        if mask is None:
+            self.pos.copy_(t.rest_pos)
+            self.pos_last.copy_(t.rest_pos)
+            self.vel.zero_()
+            self.vel_true.zero_()
+            self.status.zero_()
+            self.metrics.zero_()
+            kernels.measure_start(self.pos, self.topology.n_points, self.metrics)
+            self._start_metrics = self.metrics.clone()
+            return
+        m = mask.to(device=self.pos.device, dtype=torch.bool)
+        self.pos[m] = t.rest_pos[m]
+        self.pos_last[m] = t.rest_pos[m]
+        self.vel[m] = 0
+        self.vel_true[m] = 0
+        self.status[m] = 0
+        self.metrics[m] = self._start_metrics[m]
 
     def check_actions(self, actions) -> torch.Tensor:
         """Actions as a (B, max_actuators) tensor on the device; a list of per-robot arrays is padded."""

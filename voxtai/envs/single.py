@@ -1,0 +1,43 @@
+"""`gymnasium.make("voxtai/Walker-v0", body=...)`: one robot, EvoGym's spaces and semantics.
+
+Observation, reward and termination are EvoGym 2.0.0's for the task (goal or instability
+terminate; the time limit comes from gymnasium's TimeLimit wrapper that `make` adds with the
+task's max_episode_steps). One difference: after termination voxtai's simulator freezes the
+robot, so a further step without reset raises ResetNeeded instead of moving on.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from voxtai.envs.core import ResetNeeded, TaskBatch, host
+
+
+class VoxtaiEnv(gym.Env):
+    metadata = {"render_modes": []}
+
+    def __init__(self, body=None, task: str = "Walker-v0", arch: str = "cpu", precision: str = "f64"):
+        self._batch = TaskBatch(task, body, 1, arch, precision)
+        self.action_space = self._batch.action_space
+        self.observation_space = self._batch.observation_space
+        self._ended = False
+
+    @property
+    def body(self) -> np.ndarray:
+        return self._batch.body.copy()
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)  # the simulation itself is deterministic, as EvoGym's
+        self._batch.reset()
+        self._ended = False
+        return host(self._batch.observe())[0], {}
+
+    def step(self, action):
+        if self._ended:
+            raise ResetNeeded("the episode has terminated (goal or instability); call reset() before step()")
+        reward, terminated = self._batch.step(self._batch.actions(action, (self._batch.n_actions,)))
+        self._ended = bool(terminated[0])
+        return host(self._batch.observe())[0], float(reward[0]), self._ended, False, {}
