@@ -1,0 +1,248 @@
+"""voxtai.envs against its real clients: gymnasium's checker and SyncVectorEnv, EvoGym's recorded
+observations, stable-baselines3 PPO, cma and EvoTorch (the last three from the `rl` extra)."""
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+import voxtai.envs as ve
+from voxtai.replay import load_case, short_horizon
+
+DATA = Path(__file__).parent / "data"
+TASK_CASES = sorted((DATA / "tasks").glob("walker_v0_*.npz"))
+TRIPED_SINE = DATA / "walker_triped_sine.npz"  # EvoGym goes unstable at step 264 (-3, terminated)
+
+
+def drive(env, actions):
+    """obs (T+1, n), rewards, terminated, truncated of one episode driven by `actions`."""
+    obs, _ = env.reset(seed=0)
+    out = [obs], [], [], []
+    for a in actions:
+        o, r, te, tr, _ = env.step(a)
+        for seq, x in zip(out, (o, r, te, tr)):
+            seq.append(x)
+        if te or tr:
+            break
+    return [np.array(x) for x in out]
+
+
+@pytest.mark.filterwarnings("ignore:.*symmetric and normalized space")  # EvoGym's [0.6, 1.6] box
+def test_gymnasium_and_sb3_checkers_pass_on_the_single_env():
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(gym.make("voxtai/Walker-v0", body="biped").unwrapped, skip_render_check=True)
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    sb3_checker.check_env(ve.VoxtaiEnv("worm"), warn=False)
+
+
+@pytest.mark.parametrize("path", TASK_CASES, ids=lambda p: p.stem)
+def test_single_env_reproduces_evogym_observations_and_rewards(path):
+    assert len(TASK_CASES) == 2
+    case = load_case(path)
+    ref = case.reference
+    env = gym.make("voxtai/Walker-v0", body=case.body)
+    assert env.observation_space.shape == ref["obs"].shape[1:]  # 2 + 2 n_points, EvoGym's
+    assert env.action_space.shape == case.actions.shape[1:]
+    obs, rewards, terminated, truncated = drive(env, case.actions)
+    h = short_horizon(ref)
+    assert h >= 40
+    assert np.abs(obs[: h + 1] - ref["obs"][: h + 1]).max() <= 1e-6
+    np.testing.assert_allclose(rewards[:h], ref["reward"][:h], rtol=0, atol=1e-12)
+    # Both episodes run to EvoGym's time limit: truncated at step 500, never terminated.
+    assert len(rewards) == len(ref["reward"]) == 500
+    assert np.array_equal(terminated, ref["terminated"]) and np.array_equal(truncated, ref["truncated"])
+    assert env.observation_space.contains(obs[-1])
+
+
+def test_single_env_instability_ends_like_evogym_and_needs_reset():
+    case = load_case(TRIPED_SINE)
+    env = ve.VoxtaiEnv(case.body)
+    obs, rewards, terminated, truncated = drive(env, case.actions)
+    assert len(rewards) == len(case.reference["reward"]) == 264
+    assert terminated[-1] and not terminated[:-1].any() and not truncated.any()
+    assert rewards[-1] == -3.0 and np.array_equal(obs[-1], obs[-2])
+    with pytest.raises(ve.ResetNeeded, match="call reset"):
+        env.step(case.actions[0])
+    assert np.array_equal(env.reset()[0], obs[0])
+
+
+def _schedule(case, n, t):
+    """Copy k plays the case's actions from offset 7 k, so copies differ and end at different steps."""
+    return np.stack([case.actions[(t + 7 * k) % len(case.actions)] for k in range(n)])
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_vector_env_equals_gymnasium_sync_vector_env(mode):
+    case = load_case(TRIPED_SINE)
+    n, limit, steps = 3, 11, 30  # several truncations and autoresets per copy
+    sync = gym.vector.SyncVectorEnv(
+        [lambda: gym.make("voxtai/Walker-v0", body=case.body, max_episode_steps=limit)] * n, autoreset_mode=mode)
+    ours = ve.make_vec("Walker-v0", case.body, n, max_episode_steps=limit, autoreset_mode=mode)
+    assert ours.metadata["autoreset_mode"] == mode
+    assert np.array_equal(sync.reset(seed=0)[0], ours.reset(seed=0)[0])
+    ended = 0
+    for t in range(steps):
+        a = _schedule(case, n, t)
+        expected, got = sync.step(a), ours.step(a)
+        for x, y in zip(expected[:4], got[:4]):
+            assert x.dtype == y.dtype and np.array_equal(x, y), t
+        assert expected[4].keys() == got[4].keys()
+        if mode == AutoresetMode.SAME_STEP and got[4]:
+            assert np.array_equal(expected[4]["_final_obs"], got[4]["_final_obs"])
+            for i in np.flatnonzero(got[4]["_final_obs"]):
+                assert np.array_equal(expected[4]["final_obs"][i], got[4]["final_obs"][i])
+        ended += int((got[2] | got[3]).sum())
+    assert ended == n * (steps // limit)
+
+
+def test_vector_env_termination_and_autoreset_equal_sync_vector_env():
+    case = load_case(TRIPED_SINE)
+    sync = gym.vector.SyncVectorEnv([lambda: gym.make("voxtai/Walker-v0", body=case.body)] * 2)
+    ours = ve.make_vec("Walker-v0", case.body, 2)
+    sync.reset(seed=0)
+    ours.reset(seed=0)
+    for t in range(265):  # copy 0 goes unstable at step 264; the next step restarts it
+        a = np.stack([case.actions[t % 264], case.actions[(t + 100) % 264]])
+        expected, got = sync.step(a), ours.step(a)
+        for x, y in zip(expected[:4], got[:4]):
+            assert np.array_equal(x, y), t
+        if t == 263:
+            assert got[2][0] and got[1][0] == -3.0
+    assert got[1][0] == 0.0 and not got[2][0]  # the NEXT_STEP reset step
+
+
+def test_vector_env_spaces_arrays_and_gym_make_vec():
+    vec = gym.make_vec("voxtai/Walker-v0", num_envs=4, body="biped")
+    assert isinstance(vec, ve.VoxtaiVectorEnv) and vec.max_episode_steps == 500
+    assert vec.observation_space == batch_space(vec.single_observation_space, 4)
+    assert vec.action_space == batch_space(vec.single_action_space, 4)
+    obs, _ = vec.reset(seed=1)
+    assert obs.shape == (4, vec.single_observation_space.shape[0]) and obs.dtype == np.float64
+    obs2, reward, terminated, truncated, _ = vec.step(vec.action_space.sample())
+    assert vec.observation_space.contains(obs2) and not np.shares_memory(obs, obs2)
+    assert reward.shape == (4,) and terminated.dtype == np.bool_ and truncated.dtype == np.bool_
+    tv = ve.make_vec("Walker-v0", "biped", 4, as_torch=True)
+    t_obs, _ = tv.reset()
+    t_step = tv.step(torch.as_tensor(vec.action_space.sample()))
+    assert torch.is_tensor(t_obs) and np.array_equal(t_obs.numpy(), obs)
+    assert all(torch.is_tensor(x) for x in t_step[:4])
+    stats = gym.wrappers.vector.RecordEpisodeStatistics(ve.make_vec("Walker-v0", "worm", 2, max_episode_steps=3))
+    stats.reset(seed=0)
+    infos = [stats.step(np.ones((2, 10)))[4] for _ in range(3)]
+    assert infos[-1]["episode"]["l"].tolist() == [3, 3]
+
+
+def test_vector_step_is_one_simulator_call_for_all_copies(monkeypatch):
+    vec = ve.make_vec("Walker-v0", "biped", 64, max_episode_steps=2)
+    calls = []
+    step = type(vec._batch.sim).step
+    monkeypatch.setattr(type(vec._batch.sim), "step", lambda self, *a: calls.append(self.batch_size) or step(self, *a))
+    vec.reset()
+    for _ in range(3):  # includes the autoreset step
+        vec.step(np.ones((64, vec.single_action_space.shape[0])))
+    assert calls == [64, 64, 64]
+
+
+def test_disabled_autoreset_resets_only_the_masked_copies():
+    vec = ve.make_vec("Walker-v0", "biped", 3, max_episode_steps=2, autoreset_mode="Disabled")
+    first, _ = vec.reset()
+    a = np.full((3, 18), 1.5)
+    vec.step(a)
+    moved = vec.step(a)[0]
+    with pytest.raises(ve.ResetNeeded, match="reset_mask"):
+        vec.step(a)
+    obs, _ = vec.reset(options={"reset_mask": np.array([False, True, False])})
+    assert np.array_equal(obs[1], first[1]) and np.array_equal(obs[[0, 2]], moved[[0, 2]])
+    with pytest.raises(gym.error.Error, match="reset_mask"):
+        vec.reset(options={"reset_mask": np.array([1, 0, 1])})
+
+
+@pytest.mark.parametrize("body, message", [
+    ([[3, 0, 3], [0, 0, 0], [3, 3, 3]], "disconnected"),
+    ([[1, 1], [2, 2]], "no actuator"),
+    ([[3, 7], [3, 3]], "outside 0..4"),
+    (None, "no body given"),
+    ("snake", "cannot read body"),
+])
+def test_bad_bodies_get_one_clear_gymnasium_error(body, message):
+    for make in (lambda: gym.make("voxtai/Walker-v0", body=body), lambda: ve.make_vec("Walker-v0", body, 2)):
+        with pytest.raises(ve.InvalidBody, match=message) as info:
+            make()
+        assert isinstance(info.value, gym.error.Error)
+
+
+def test_bad_actions_get_one_clear_gymnasium_error():
+    env = gym.make("voxtai/Walker-v0", body="worm")
+    env.reset()
+    vec = ve.make_vec("Walker-v0", "worm", 3)
+    vec.reset()
+    nan = np.ones((3, 10))
+    nan[2, 4] = np.nan
+    for call, action, message in [
+        (env.step, np.ones(9), r"shape \(9,\), expected \(10,\)"),
+        (env.step, np.ones((1, 10)), "shape"),
+        (env.step, np.r_[np.ones(9), np.nan], "NaN in the actions"),
+        (env.step, ["a"] * 10, "array of numbers"),
+        (vec.step, np.ones(10), r"expected \(3, 10\)"),
+        (vec.step, nan, r"NaN in the actions of env\(s\) \[2\]"),
+    ]:
+        with pytest.raises(ve.InvalidAction, match=message) as info:
+            call(action)
+        assert isinstance(info.value, gym.error.InvalidAction)
+    with pytest.raises(gym.error.UnregisteredEnv, match="no task"):
+        ve.make_vec("Swimmer-v9", "worm", 1)
+
+
+def test_es_evaluate_scores_a_population_in_one_batch():
+    genomes = ve.initial_genomes("modular", 3, seed=4)
+    assert genomes.shape == (3, ve.genome_size("modular"))
+    together = ve.evaluate(genomes, "biped", "modular", "Walker-v0", steps=40)
+    alone = np.array([ve.evaluate(g[None], "biped", "modular", steps=40)[0] for g in genomes])
+    assert np.array_equal(together, alone) and len(set(together.tolist())) == 3
+    worm = ve.evaluate(genomes, "worm", "modular", steps=40)
+    joint = ve.evaluate(torch.as_tensor(genomes), ["biped", "worm"], "modular", steps=40)
+    assert np.array_equal(joint, np.minimum(together, worm))
+    with pytest.raises(ve.InvalidBody):
+        ve.evaluate(genomes, [[3, 0, 3]], "modular", steps=4)
+
+
+def test_cma_and_evotorch_ask_tell_drive_the_batched_evaluation():
+    cma = pytest.importorskip("cma")
+    x0 = ve.initial_genomes("global", 1, seed=0)[0]
+    es = cma.CMAEvolutionStrategy(x0, 0.05, {"popsize": 4, "CMA_diagonal": True, "seed": 3, "verbose": -9})
+    seen = []
+    for _ in range(2):
+        xs = es.ask()
+        f = ve.evaluate(np.array(xs), "biped", "global", steps=24)
+        es.tell(xs, (-f).tolist())
+        seen.extend(f)
+    assert es.result.fbest == -max(seen) and es.countevals == 8
+    functional = pytest.importorskip("evotorch.algorithms.functional")
+    state = functional.pgpe(center_init=torch.as_tensor(x0), center_learning_rate=0.01, stdev_learning_rate=0.1,
+                            objective_sense="max", stdev_init=0.05)
+    population = functional.pgpe_ask(state, popsize=4)
+    f = torch.as_tensor(ve.evaluate(population, "biped", "global", steps=24))
+    new = functional.pgpe_tell(state, population, f)
+    assert not torch.equal(new.optimizer_state.center, state.optimizer_state.center)
+
+
+def test_sb3_ppo_trains_on_the_vector_env():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from voxtai.envs.sb3 import SB3VecEnv
+
+    with pytest.raises(gym.error.Error, match="SameStep"):
+        SB3VecEnv(ve.make_vec("Walker-v0", "biped", 2))
+    vec = VecMonitor(SB3VecEnv(ve.make_vec("Walker-v0", "biped", 8, max_episode_steps=50, autoreset_mode="SameStep")))
+    model = PPO("MlpPolicy", vec, n_steps=128, batch_size=256, n_epochs=2, seed=0, device="cpu")
+    model.learn(2048)
+    episodes = list(model.ep_info_buffer)
+    assert model.num_timesteps == 2048 and len(episodes) == 8 * (2048 // 8 // 50)
+    assert all(e["l"] == 50 for e in episodes) and all(np.isfinite(e["r"]) for e in episodes)
