@@ -3,3 +3,4 @@
 from pathlib import Path
 
 EVOGYM_BENCH = Path(__file__).with_name("evogym_bench.py")
+EVOGYM_VEC_BENCH = Path(__file__).with_name("evogym_vec_bench.py")
