@@ -41,7 +41,9 @@ def run_evotorch(x0, fitness, args, step):
     from evotorch.algorithms import functional
 
     torch.manual_seed(args.seed)
-    state = functional.pgpe(center_init=torch.as_tensor(x0), center_learning_rate=args.sigma / 5,
+    # ClipUp's rule of thumb: top speed 1/15 of the search radius, learning rate half of that.
+    radius = args.sigma * np.sqrt(len(x0))
+    state = functional.pgpe(center_init=torch.as_tensor(x0), center_learning_rate=radius / 30,
                             stdev_learning_rate=0.1, objective_sense="max", stdev_init=args.sigma)
     for _ in range(args.generations):
         population = functional.pgpe_ask(state, popsize=args.popsize)

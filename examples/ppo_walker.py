@@ -6,7 +6,8 @@
 
 All copies of the body step in one simulator batch (voxtai.envs.make_vec); SB3 sees them through
 voxtai.envs.sb3.SB3VecEnv. The figure compares PPO's mean episode return during training with a
-uniformly random policy on the same env, and its deterministic policy after training.
+uniformly random policy on the same env, and one episode per copy of the trained policy, with
+sampled and with mean (deterministic) actions.
 """
 
 from __future__ import annotations
@@ -79,6 +80,7 @@ def main() -> None:
     with Progress() as progress:
         curve = Curve(progress, progress.add_task("PPO on Walker-v0", total=args.timesteps))
         model.learn(args.timesteps, callback=curve)
+    sampled = episode_returns(vec_env(), lambda obs: model.predict(obs, deterministic=False)[0])
     trained = episode_returns(vec_env(), lambda obs: model.predict(obs, deterministic=True)[0])
 
     steps, returns = np.array(curve.points).T if curve.points else (np.array([]), np.array([]))
@@ -86,8 +88,10 @@ def main() -> None:
     ax.plot(steps, returns, label="PPO, mean return of the last 100 training episodes")
     ax.axhline(random_returns.mean(), color="grey", ls="--",
                label=f"random policy: {random_returns.mean():.3f} ± {random_returns.std():.3f}")
+    ax.scatter([model.num_timesteps], [sampled.mean()], color="C2", zorder=3,
+               label=f"PPO after {model.num_timesteps:,} steps, sampled actions: {sampled.mean():.3f}")
     ax.scatter([model.num_timesteps], [trained.mean()], color="C3", zorder=3,
-               label=f"PPO deterministic after {model.num_timesteps:,} steps: {trained.mean():.3f}")
+               label=f"the same, mean actions (deterministic): {trained.mean():.3f}")
     ax.set(xlabel="environment steps", ylabel="episode return (Walker-v0)",
            title=f"PPO on voxtai Walker-v0, {args.body}, {args.num_envs} envs in one batch")
     ax.legend(fontsize=8, loc="upper left")
@@ -95,7 +99,8 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=120)
     print(f"random policy {random_returns.mean():.3f} ± {random_returns.std():.3f} over {args.num_envs} episodes; "
-          f"PPO after {model.num_timesteps} steps: deterministic {trained.mean():.3f}, "
+          f"PPO after {model.num_timesteps} steps: sampled {sampled.mean():.3f} ± {sampled.std():.3f}, "
+          f"deterministic {trained.mean():.3f}, "
           f"last training mean {returns[-1] if len(returns) else float('nan'):.3f}; figure {args.out}")
 
 
