@@ -167,7 +167,7 @@ def test_disabled_autoreset_resets_only_the_masked_copies():
     ([[1, 1], [2, 2]], "no actuator"),
     ([[3, 7], [3, 3]], "outside 0..4"),
     (None, "no body given"),
-    ("snake", "cannot read body"),
+    ("snake", "not a body name"),
 ])
 def test_bad_bodies_get_one_clear_gymnasium_error(body, message):
     for make in (lambda: gym.make("voxtai/Walker-v0", body=body), lambda: ve.make_vec("Walker-v0", body, 2)):
