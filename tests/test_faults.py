@@ -326,6 +326,8 @@ def test_resume_names_the_option_to_drop(finished_run, tmp_path, capsys):
     out = interrupted_copy(finished_run, tmp_path)
     line = one_line_error(*cli(capsys, "coopt", "--resume", "--out", out, "--reps", "7"))
     assert "drop --reps" in line
+    line = one_line_error(*cli(capsys, "fixed", "--resume", "--out", out, "--body", "worm"))
+    assert "holds a coopt run; continue it with voxtai coopt --resume" in line
 
 
 def test_an_unexpected_error_is_one_line_unless_debug(monkeypatch, capsys):

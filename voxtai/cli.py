@@ -231,6 +231,9 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
         if out is None:
             raise VoxtaiError("--resume needs --out DIR, the run to continue")
         config, tasks = tasks_of(out)
+        if config.experiment != experiment:
+            raise VoxtaiError(f"{out}: holds a {config.experiment} run; continue it with voxtai "
+                              f"{config.experiment} --resume --out {out}")
         changed = [k for k, v in overrides.items() if asdict(config).get(k) != v]
         if changed or config_file:
             flags = [FLAG_OF_KEY.get(k, "--" + k.replace("_", "-")) for k in changed]
