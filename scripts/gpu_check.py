@@ -31,7 +31,7 @@ def main() -> int:
         print("gpu_check: no CUDA GPU visible to torch on this machine; nothing was run", file=sys.stderr)
         return 2
     from voxtai.bench import run_voxtai
-    from voxtai.replay import load_case, parity, replay
+    from voxtai.sim.replay import load_case, parity, replay
 
     lines = [f"voxtai GPU check, {time.strftime('%Y-%m-%d %H:%M:%S')}, {torch.cuda.get_device_name(0)}, "
              f"torch {torch.__version__}, python {platform.python_version()}"]

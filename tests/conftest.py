@@ -15,7 +15,7 @@ def case_files():
 @pytest.fixture(scope="session")
 def replayed(case_files):
     """Every reference case replayed once, in one float64 CPU batch."""
-    from voxtai.replay import load_case, replay
+    from voxtai.sim.replay import load_case, replay
 
     cases = [load_case(f) for f in case_files]
     return cases, replay(cases, arch="cpu", precision="f64")

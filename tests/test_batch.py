@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 import torch
 
-from voxtai.body import named_body
-from voxtai.mutation import random_body
-from voxtai.sim import BatchSim
+from voxtai.sim.body import named_body
+from voxtai.evolve.mutation import random_body
+from voxtai.sim.simulator import BatchSim
 
 STEPS = 60
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from voxtai.controllers import Architecture, Policy, init_genomes, to_module
+from voxtai.control.controllers import Architecture, Policy, init_genomes, to_module
 from voxtai.errors import VoxtaiError
 
 
@@ -89,11 +89,11 @@ def test_policy_is_batch_invariant_bit_for_bit():
 
 
 def test_bridge_buckets_match_full_rows():
-    from voxtai.body import named_body
-    from voxtai.bridge import Bridge
-    from voxtai.mutation import random_body
-    from voxtai.observations import cell_features, modular_observation, time_input
-    from voxtai.sim import BatchSim
+    from voxtai.sim.body import named_body
+    from voxtai.control.bridge import Bridge
+    from voxtai.evolve.mutation import random_body
+    from voxtai.control.observations import cell_features, modular_observation, time_input
+    from voxtai.sim.simulator import BatchSim
 
     rng = np.random.default_rng(0)
     bodies = [named_body("block"), random_body(rng), named_body("worm"), random_body(rng)]

@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 import voxtai.envs as ve
-from voxtai.replay import load_case, short_horizon
+from voxtai.sim.replay import load_case, short_horizon
 
 DATA = Path(__file__).parent / "data"
 TASK_CASES = sorted((DATA / "tasks").glob("walker_v0_*.npz"))

@@ -2,12 +2,12 @@ import numpy as np
 import pytest
 import torch
 
-from voxtai.body import named_body
-from voxtai.controllers import Architecture, init_genomes
-from voxtai.episodes import EpisodeConfig, Individual, evaluate, fitness_of
-from voxtai.mutation import random_body
-from voxtai.replay import load_case
-from voxtai.sim import BatchSim
+from voxtai.sim.body import named_body
+from voxtai.control.controllers import Architecture, init_genomes
+from voxtai.evolve.episodes import EpisodeConfig, Individual, evaluate, fitness_of
+from voxtai.evolve.mutation import random_body
+from voxtai.sim.replay import load_case
+from voxtai.sim.simulator import BatchSim
 
 
 def _population(kind, n, seed=0):

@@ -3,10 +3,10 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from voxtai.body import load_body, validate_body
+from voxtai.sim.body import load_body, validate_body
 from voxtai.cli import app
 from voxtai.errors import VoxtaiError
-from voxtai.sim import BatchSim
+from voxtai.sim.simulator import BatchSim
 
 
 @pytest.mark.parametrize(

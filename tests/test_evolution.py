@@ -11,10 +11,10 @@ import pytest
 from typer.testing import CliRunner
 
 from voxtai.cli import app
-from voxtai.config import RunConfig, from_dict, load_config
+from voxtai.evolve.config import RunConfig, from_dict, load_config
 from voxtai.errors import VoxtaiError
-from voxtai.evolution import BODY, CONTROLLER, RANDOM, Evolution, Repetition
-from voxtai.runner import Run
+from voxtai.evolve.evolution import BODY, CONTROLLER, RANDOM, Evolution, Repetition
+from voxtai.runs.runner import Run
 
 SMALL = dict(episode_steps=30, save_every=2, checkpoint_every=1)
 

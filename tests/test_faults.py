@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from voxtai import checkpoint
+from voxtai.runs import checkpoint
 from voxtai.cli import main
-from voxtai.config import RunConfig, to_toml
-from voxtai.lock import DirectoryLock
-from voxtai.runner import Run
+from voxtai.evolve.config import RunConfig, to_toml
+from voxtai.runs.lock import DirectoryLock
+from voxtai.runs.runner import Run
 
 SMALL = RunConfig(reps=2, generations=4, seed=3, episode_steps=30, save_every=2, checkpoint_every=2)
 
@@ -67,7 +67,7 @@ def interrupted_copy(finished_run: Path, tmp_path: Path) -> Path:
 
 def test_second_writer_is_refused_and_a_dead_holders_lock_is_taken_over(finished_run, tmp_path, capsys):
     out = interrupted_copy(finished_run, tmp_path)
-    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from voxtai.lock import DirectoryLock; "
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from voxtai.runs.lock import DirectoryLock; "
                                "DirectoryLock(sys.argv[1]).acquire(); print('held', flush=True); time.sleep(60)",
                                str(out)], stdout=subprocess.PIPE, text=True)
     try:
@@ -334,7 +334,7 @@ def test_an_unexpected_error_is_one_line_unless_debug(monkeypatch, capsys):
     def broken(*args, **kwargs):
         raise RuntimeError("injected fault")
 
-    monkeypatch.setattr("voxtai.body.load_body", broken)
+    monkeypatch.setattr("voxtai.sim.body.load_body", broken)
     line = one_line_error(*cli(capsys, "evaluate", "--body", "biped", "--controller", "modular"))
     assert "unexpected RuntimeError: injected fault" in line and "--debug" in line
     with pytest.raises(RuntimeError, match="injected fault"):

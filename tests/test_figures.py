@@ -8,13 +8,13 @@ import torch
 from scipy import stats as sps
 from typer.testing import CliRunner
 
-from voxtai.body import named_body
+from voxtai.sim.body import named_body
 from voxtai.cli import app
-from voxtai.config import RunConfig, to_toml
-from voxtai.controllers import Architecture
-from voxtai.render import frame_indices, gait_strip, record_gait
-from voxtai.results import find_runs, load_transfer
-from voxtai.stats import body_shares, convergence_generation, plateau_share, report
+from voxtai.evolve.config import RunConfig, to_toml
+from voxtai.control.controllers import Architecture
+from voxtai.analysis.render import frame_indices, gait_strip, record_gait
+from voxtai.analysis.results import find_runs, load_transfer
+from voxtai.analysis.stats import body_shares, convergence_generation, plateau_share, report
 
 MODULAR = np.array([9.0, 10.5, 11.0, 12.0, 10.0, 11.5])
 GLOBAL = np.array([8.0, 9.5, 9.0, 10.0, 7.5, 9.9])

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from voxtai.config import RunConfig
-from voxtai.launch import LaunchOptions, finished, launch, split, tasks_of, write_manifest
+from voxtai.evolve.config import RunConfig
+from voxtai.experiments.launch import LaunchOptions, finished, launch, split, tasks_of, write_manifest
 
 CONFIG = RunConfig(reps=4, generations=4, seed=2, episode_steps=30, save_every=2, checkpoint_every=1)
 

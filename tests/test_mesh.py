@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from voxtai.body import named_body
-from voxtai.mesh import DIAG_K, K_ACT, K_RIGID, K_SOFT, build_mesh
+from voxtai.sim.body import named_body
+from voxtai.sim.mesh import DIAG_K, K_ACT, K_RIGID, K_SOFT, build_mesh
 
 
 @pytest.mark.parametrize(

@@ -1,8 +1,8 @@
 import numpy as np
 import torch
 
-from voxtai.body import ACTUATORS, is_connected, named_body, validate_body
-from voxtai.mutation import mutate_body, mutate_controllers, normalise, random_body
+from voxtai.sim.body import ACTUATORS, is_connected, named_body, validate_body
+from voxtai.evolve.mutation import mutate_body, mutate_controllers, normalise, random_body
 
 
 def _valid(body):

@@ -1,10 +1,10 @@
 import numpy as np
 import torch
 
-from voxtai.body import named_body
-from voxtai.observations import (CellLayout, cell_features, global_observation, modular_observation,
+from voxtai.sim.body import named_body
+from voxtai.control.observations import (CellLayout, cell_features, global_observation, modular_observation,
                                  time_input)
-from voxtai.sim import BatchSim
+from voxtai.sim.simulator import BatchSim
 
 
 def _observe(bodies):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from voxtai.replay import parity
+from voxtai.sim.replay import parity
 
 
 def test_short_horizon_every_point_within_1e6_of_evogym(replayed):
@@ -51,7 +51,7 @@ def test_rewards_are_com_differences(replayed):
 
 @pytest.mark.parametrize("name", ["walker_biped_sine", "walker_worm_sine"])
 def test_float32_runs_and_drifts_only_slowly(case_files, name):
-    from voxtai.replay import load_case, replay
+    from voxtai.sim.replay import load_case, replay
 
     case = load_case(next(f for f in case_files if f.stem == name))
     ours = replay([case], precision="f32")[0]

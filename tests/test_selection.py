@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from voxtai.selection import dominance_levels, log_rank_index, select
+from voxtai.evolve.selection import dominance_levels, log_rank_index, select
 
 
 def test_dominance_counts_on_a_hand_made_population():

@@ -3,10 +3,10 @@ import pytest
 from typer.testing import CliRunner
 
 from voxtai.cli import app, expand_multi_value
-from voxtai.config import RunConfig
-from voxtai.mutation import mutate_body
-from voxtai.runner import Run
-from voxtai.transfer import load_sources, neighbours, summary, transfer_study
+from voxtai.evolve.config import RunConfig
+from voxtai.evolve.mutation import mutate_body
+from voxtai.runs.runner import Run
+from voxtai.experiments.transfer import load_sources, neighbours, summary, transfer_study
 
 SMALL = dict(reps=2, generations=2, episode_steps=40, save_every=1, checkpoint_every=1)
 
@@ -77,7 +77,7 @@ def test_cli_transfer_and_errors(runs, tmp_path):
     assert len(lines) == 1 + 2 * 2 * 2
     for bad, message in ((["transfer", str(tmp_path), "--distance", "1"], "not a voxtai run"),
                          (["transfer", str(runs / "coopt"), "--generation", "9"], "not saved"),
-                         (["transfer", str(runs / "coopt"), "--distance", "0"], "1 or more")):
+                         (["transfer", str(runs / "coopt"), "--distance", "0"], "takes 1..1000")):
         result = CliRunner().invoke(app, bad)
         assert result.exit_code == 1 and message in result.output, result.output
 

@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from voxtai.body import NAMED_BODIES, named_body
+from voxtai.sim.body import NAMED_BODIES, named_body
 from voxtai.errors import VoxtaiError
-from voxtai.mutation import random_body
+from voxtai.evolve.mutation import random_body
 from voxtai.oracle import EVOGYM_BENCH
-from voxtai.sim import BatchSim
+from voxtai.sim.simulator import BatchSim
 
 
 @dataclass
@@ -155,8 +155,8 @@ def run_episodes_bench(batch: int, controller: str, precision: str, arch: str,
                        steps: int = 500) -> EpisodeBenchResult:
     """Full episodes with a controller in the loop on random initial bodies and fresh genomes,
     i.e. one generation of batch/17 repetitions."""
-    from voxtai.controllers import Architecture, init_genomes
-    from voxtai.episodes import EpisodeConfig, Individual, evaluate
+    from voxtai.control.controllers import Architecture, init_genomes
+    from voxtai.evolve.episodes import EpisodeConfig, Individual, evaluate
 
     rng = np.random.default_rng(1)
     genomes = init_genomes(Architecture(controller), batch, torch.Generator().manual_seed(1))

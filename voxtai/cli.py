@@ -78,7 +78,7 @@ def replay(
     arch: str = ArchOpt,
 ):
     """Replay recorded actions (all cases in one batch) and compare with EvoGym's recordings."""
-    from voxtai.replay import load_case, parity, replay as run_replay, save_trajectory
+    from voxtai.sim.replay import load_case, parity, replay as run_replay, save_trajectory
 
     loaded = [load_case(c) for c in cases]
     names = [c.name for c in loaded]
@@ -126,7 +126,7 @@ def bench(
     median of the rounds' ratios, so machine speed drifting between rounds does not enter it."""
     from statistics import median
 
-    from voxtai.backend import use_backend
+    from voxtai.sim.backend import use_backend
     from voxtai.bench import run_bench
 
     if any(b < 1 for b in batch) or steps < 1 or rounds < 1:
@@ -189,11 +189,11 @@ def evaluate(
     """Evaluate one controller on one or more bodies (fitness = min over bodies)."""
     import torch
 
-    from voxtai.body import load_body
-    from voxtai.controllers import Architecture, init_genomes
-    from voxtai.episodes import EpisodeConfig, Individual, evaluate as run_evaluate
-    from voxtai.genomes import load_genome
-    from voxtai.mesh import VOXEL_SIZE
+    from voxtai.sim.body import load_body
+    from voxtai.control.controllers import Architecture, init_genomes
+    from voxtai.evolve.episodes import EpisodeConfig, Individual, evaluate as run_evaluate
+    from voxtai.control.genomes import load_genome
+    from voxtai.sim.mesh import VOXEL_SIZE
 
     config = EpisodeConfig(controller=controller, steps=steps, fitness=fitness, arch=arch, precision=precision)
     bodies = [load_body(b) for b in body]
@@ -220,11 +220,11 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
     """Create (or resume) a run, or a run cut into repetition groups, and evolve it."""
     from dataclasses import asdict
 
-    from voxtai.backend import use_backend
-    from voxtai.config import RunConfig, load_config
-    from voxtai.launch import finished, split, tasks_of, write_manifest
-    from voxtai.lock import DirectoryLock
-    from voxtai.runner import require_new_run_dir
+    from voxtai.sim.backend import use_backend
+    from voxtai.evolve.config import RunConfig, load_config
+    from voxtai.experiments.launch import finished, split, tasks_of, write_manifest
+    from voxtai.runs.lock import DirectoryLock
+    from voxtai.runs.runner import require_new_run_dir
 
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if resume:
@@ -263,7 +263,7 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
 
 def _launch(tasks, options) -> None:
     """Run evolution tasks: in this process with a detailed bar, or on Ray/SLURM with one bar per task."""
-    from voxtai.launch import generations_done, launch, open_task
+    from voxtai.experiments.launch import generations_done, launch, open_task
 
     if options.launcher == "local":
         launch(tasks, options, run_local=lambda t: _evolve(open_task(t)) or t.out)
@@ -324,7 +324,7 @@ _SLURM_GPUS = typer.Option(0, "--slurm-gpus", help="GPUs per job")
 
 
 def _options(launcher, reps_per_task, ray_address, partition, slurm_time, slurm_gpus):
-    from voxtai.launch import LaunchOptions
+    from voxtai.experiments.launch import LaunchOptions
 
     return LaunchOptions(launcher=launcher, reps_per_task=reps_per_task, ray_address=ray_address,
                          slurm_partition=partition, slurm_time_min=slurm_time, slurm_gpus=slurm_gpus)
@@ -400,10 +400,10 @@ def transfer(
     slurm_gpus: int = _SLURM_GPUS,
 ):
     """Zero- and one-shot transfer of run champions to mutated bodies (paper 4.4, Figs. 8-9)."""
-    from voxtai.transfer import summary
+    from voxtai.experiments.transfer import summary
 
-    from voxtai.lock import DirectoryLock
-    from voxtai.transfer import MAX_DISTANCE, MAX_NEIGHBOURS
+    from voxtai.runs.lock import DirectoryLock
+    from voxtai.experiments.transfer import MAX_DISTANCE, MAX_NEIGHBOURS
 
     if any(not 1 <= d <= MAX_DISTANCE for d in distance):
         raise VoxtaiError(f"--distance takes 1..{MAX_DISTANCE}, got {sorted(set(distance))}")
@@ -427,13 +427,13 @@ def transfer(
 
 def _transfer(runs, distance, neighbours, shots, generation, seed, out, arch, options):
     """The transfer rows, computed here with a progress bar or as launcher tasks; written to out/."""
-    from voxtai.transfer import load_sources, transfer_study, write_rows
+    from voxtai.experiments.transfer import load_sources, transfer_study, write_rows
 
     path = out / "transfer.csv"
     if options.distributed:  # slices of sources as tasks, each writing a part; merged in order
-        from voxtai.launch import launch, run_transfer_task, split_transfer
-        from voxtai.results import load_transfer
-        from voxtai.transfer import merge_parts
+        from voxtai.experiments.launch import launch, run_transfer_task, split_transfer
+        from voxtai.analysis.results import load_transfer
+        from voxtai.experiments.transfer import merge_parts
 
         tasks = split_transfer(runs, generation, distance, neighbours, shots, seed, out, options.reps_per_task)
         with console.status(f"transfer: {len(tasks)} task(s) on {options.launcher}"):
@@ -512,7 +512,7 @@ def render(
     interval: int = typer.Option(50, "--interval", help="steps between frames of the strip"),
 ):
     """Render a gait: a strip of frames like the paper's Fig. 4, or an animated GIF."""
-    from voxtai.render import gait_animation, gait_strip, load_individual, record_gait
+    from voxtai.analysis.render import gait_animation, gait_strip, load_individual, record_gait
 
     if out.suffix not in (".png", ".gif"):
         raise VoxtaiError(f"{out}: --out must end in .png (strip) or .gif (animation)")

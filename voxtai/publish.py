@@ -14,7 +14,7 @@ from pathlib import Path
 
 from voxtai.errors import VoxtaiError
 from voxtai.files import atomic_write
-from voxtai.transfer import saved_generations
+from voxtai.experiments.transfer import saved_generations
 
 STUDY_FILES = ("report.md", "report.csv", "transfer/transfer.csv")
 

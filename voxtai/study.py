@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from voxtai.body import NAMED_BODIES
-from voxtai.config import RunConfig, from_dict, read_toml
-from voxtai.controllers import KINDS
+from voxtai.sim.body import NAMED_BODIES
+from voxtai.evolve.config import RunConfig, from_dict, read_toml
+from voxtai.control.controllers import KINDS
 from voxtai.errors import VoxtaiError
-from voxtai.lock import DirectoryLock
+from voxtai.runs.lock import DirectoryLock
 
 SECTIONS = ("controllers", "coopt", "fixed", "joint", "transfer")
 TRANSFER_KEYS = {"distances": [1, 2, 3, 4, 5], "neighbours": 20, "generations": [], "seed": 0}
@@ -104,9 +104,9 @@ def run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announ
 
 
 def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announce: Callable[[str], None]) -> dict:
-    from voxtai.launch import (MANIFEST, launch, read_manifest, run_transfer_task, split, split_transfer,
+    from voxtai.experiments.launch import (MANIFEST, launch, read_manifest, run_transfer_task, split, split_transfer,
                                tasks_of, write_manifest)
-    from voxtai.transfer import merge_parts
+    from voxtai.experiments.transfer import merge_parts
 
     tasks = []
     for name, config in plan.runs:
@@ -146,10 +146,10 @@ def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, annou
 
 def plot_results(paths: list[Path], figure_dir: Path, report_dir: Path) -> dict:
     """The figures and the statistics report from whichever runs and transfer tables `paths` hold."""
-    from voxtai.figures import all_figures
-    from voxtai.render import champion_strips
-    from voxtai.results import find_runs, load_transfer
-    from voxtai.stats import report, write_report
+    from voxtai.analysis.figures import all_figures
+    from voxtai.analysis.render import champion_strips
+    from voxtai.analysis.results import find_runs, load_transfer
+    from voxtai.analysis.stats import report, write_report
 
     runs, tables = find_runs(paths)
     rows = [r for tab in tables for r in load_transfer(tab)]

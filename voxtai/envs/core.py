@@ -10,9 +10,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from voxtai.body import load_body, validate_body
+from voxtai.sim.body import load_body, validate_body
 from voxtai.errors import VoxtaiError
-from voxtai.sim import BatchSim
+from voxtai.sim.simulator import BatchSim
 
 from voxtai.envs.tasks import OBS_BOUND, Task, get_task
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from voxtai.controllers import Architecture, init_genomes
-from voxtai.episodes import EpisodeConfig, Individual
-from voxtai.episodes import evaluate as evaluate_individuals
+from voxtai.control.controllers import Architecture, init_genomes
+from voxtai.evolve.episodes import EpisodeConfig, Individual
+from voxtai.evolve.episodes import evaluate as evaluate_individuals
 
 from voxtai.envs.core import check_body
 from voxtai.envs.tasks import get_task

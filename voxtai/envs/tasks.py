@@ -14,7 +14,7 @@ from typing import Callable
 import gymnasium as gym
 import torch
 
-from voxtai.sim import BatchSim
+from voxtai.sim.simulator import BatchSim
 
 OBS_BOUND = 100.0  # EvoGym's Box(-100, 100) for every observation entry
 

@@ -22,12 +22,12 @@ from typing import Callable
 import numpy as np
 import torch
 
-from voxtai.body import body_to_string
-from voxtai.config import RunConfig, load_config
-from voxtai.episodes import EpisodeConfig, Individual, evaluate
+from voxtai.sim.body import body_to_string
+from voxtai.evolve.config import RunConfig, load_config
+from voxtai.evolve.episodes import EpisodeConfig, Individual, evaluate
 from voxtai.errors import VoxtaiError
 from voxtai.files import atomic_write
-from voxtai.mutation import mutate_body, mutate_controllers
+from voxtai.evolve.mutation import mutate_body, mutate_controllers
 
 ONE_SHOT_CHILDREN = 16
 MAX_BATCH = 4096  # robots per simulator batch (controller weights dominate memory)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from voxtai.controllers import Architecture
+from voxtai.control.controllers import Architecture
 from voxtai.errors import VoxtaiError
 
 MAX_GENOME_FILE_BYTES = 64 << 20  # a paper genome is about 55 kB

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as sps
 
-from voxtai.results import RunData, by_controller
+from voxtai.analysis.results import RunData, by_controller
 
 RESAMPLES = 1000
 CONFIDENCE = 0.95

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import torch
 
-from voxtai.controllers import MIN_BLAS_DIM, Architecture, Policy
-from voxtai.observations import (ROW_WIDTH, CellLayout, block_table, cell_features, gather_rows,
+from voxtai.control.controllers import MIN_BLAS_DIM, Architecture, Policy
+from voxtai.control.observations import (ROW_WIDTH, CellLayout, block_table, cell_features, gather_rows,
                                  global_observation, time_input)
-from voxtai.sim import BatchSim
+from voxtai.sim.simulator import BatchSim
 
 ROW_BUCKETS = (MIN_BLAS_DIM, 2 * MIN_BLAS_DIM)
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
-from voxtai.mesh import Mesh
+from voxtai.sim.mesh import Mesh
 
 
 @dataclass

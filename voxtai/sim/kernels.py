@@ -22,7 +22,7 @@ Global arrays are torch tensors passed as ndarrays (B robots, padded; `n_*` say 
 
 import taichi as ti
 
-from voxtai.body import RIGID
+from voxtai.sim.body import RIGID
 
 arr = ti.types.ndarray()
 tmpl = ti.template()

@@ -17,12 +17,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from voxtai.body import load_body
-from voxtai.config import RunConfig
-from voxtai.controllers import Architecture, init_genomes
-from voxtai.episodes import EpisodeConfig, Evaluation, Individual, evaluate
-from voxtai.mutation import mutate_body, mutate_controllers, random_body
-from voxtai.selection import select
+from voxtai.sim.body import load_body
+from voxtai.evolve.config import RunConfig
+from voxtai.control.controllers import Architecture, init_genomes
+from voxtai.evolve.episodes import EpisodeConfig, Evaluation, Individual, evaluate
+from voxtai.evolve.mutation import mutate_body, mutate_controllers, random_body
+from voxtai.evolve.selection import select
 
 RANDOM, BODY, CONTROLLER = "random", "body", "controller"
 

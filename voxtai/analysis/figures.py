@@ -10,8 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from voxtai.results import RunData, by_controller  # noqa: E402
-from voxtai.stats import (CONTROLLERS, body_shares, bootstrap_ci, curve_ci, ranksum_p,  # noqa: E402
+from voxtai.analysis.results import RunData, by_controller  # noqa: E402
+from voxtai.analysis.stats import (CONTROLLERS, body_shares, bootstrap_ci, curve_ci, ranksum_p,  # noqa: E402
                           transfer_groups)
 
 COLOURS = {"modular": "tab:blue", "global": "tab:red"}

@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from voxtai.body import ACTUATORS, validate_body
+from voxtai.sim.body import ACTUATORS, validate_body
 from voxtai.errors import VoxtaiError
 from voxtai.files import atomic_write, npz_bytes
-from voxtai.mesh import VOXEL_SIZE
-from voxtai.sim import BatchSim
+from voxtai.sim.mesh import VOXEL_SIZE
+from voxtai.sim.simulator import BatchSim
 
 SHORT_TOLERANCE = 1e-6  # grid units
 ONSET_THRESHOLD = 1e-6

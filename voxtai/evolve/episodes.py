@@ -17,10 +17,10 @@ from typing import Callable
 import numpy as np
 import torch
 
-from voxtai.bridge import Bridge
-from voxtai.controllers import Architecture
+from voxtai.control.bridge import Bridge
+from voxtai.control.controllers import Architecture
 from voxtai.errors import VoxtaiError
-from voxtai.sim import BatchSim
+from voxtai.sim.simulator import BatchSim
 
 FITNESS_KINDS = ("paper", "code")
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from voxtai.config import RunConfig, load_config
+from voxtai.evolve.config import RunConfig, load_config
 from voxtai.errors import VoxtaiError
 
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from voxtai.body import ACTUATORS, EMPTY, H_ACT, RIGID, SOFT, V_ACT, validate_body
+from voxtai.sim.body import ACTUATORS, EMPTY, H_ACT, RIGID, SOFT, V_ACT, validate_body
 
 VOXEL_SIZE = 0.1
 ORIGIN = (1, 1)  # Walker-v0 places the body array's lower-left corner at world grid (1, 1)

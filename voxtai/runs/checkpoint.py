@@ -25,11 +25,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from voxtai.body import N_MATERIALS, validate_body
-from voxtai.config import RunConfig, from_dict
-from voxtai.controllers import Architecture
+from voxtai.sim.body import N_MATERIALS, validate_body
+from voxtai.evolve.config import RunConfig, from_dict
+from voxtai.control.controllers import Architecture
 from voxtai.errors import VoxtaiError
-from voxtai.evolution import BODY, CONTROLLER, RANDOM, Member, Repetition
+from voxtai.evolve.evolution import BODY, CONTROLLER, RANDOM, Member, Repetition
 from voxtai.files import atomic_write, npz_bytes
 
 FORMAT = "voxtai-checkpoint"

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from voxtai.body import ACTUATORS, EMPTY, N_MATERIALS, is_connected
+from voxtai.sim.body import ACTUATORS, EMPTY, N_MATERIALS, is_connected
 
 MUTATION_RATE = 0.1
 MIN_FILLED = 5

@@ -9,13 +9,13 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from voxtai.backend import ARCHES, PRECISIONS
-from voxtai.body import NAMED_BODIES, load_body
-from voxtai.controllers import KINDS
-from voxtai.episodes import FITNESS_KINDS
+from voxtai.sim.backend import ARCHES, PRECISIONS
+from voxtai.sim.body import NAMED_BODIES, load_body
+from voxtai.control.controllers import KINDS
+from voxtai.evolve.episodes import FITNESS_KINDS
 from voxtai.errors import VoxtaiError
-from voxtai.mutation import VARIANTS
-from voxtai.sim import MAX_BATCH
+from voxtai.evolve.mutation import VARIANTS
+from voxtai.sim.simulator import MAX_BATCH
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import torch
 
-from voxtai.body import ACTUATORS, EMPTY, N_MATERIALS
-from voxtai.sim import BatchSim
+from voxtai.sim.body import ACTUATORS, EMPTY, N_MATERIALS
+from voxtai.sim.simulator import BatchSim
 
 CELL_FEATURES = N_MATERIALS + 3
 WINDOW_RADIUS = 2

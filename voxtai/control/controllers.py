@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import torch
 
 from voxtai.errors import VoxtaiError
-from voxtai.observations import INPUTS, ROW_WIDTH
+from voxtai.control.observations import INPUTS, ROW_WIDTH
 
 HIDDEN = 32
 KINDS = ("modular", "global")

@@ -14,11 +14,11 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from voxtai import kernels
-from voxtai.backend import Backend, use_backend
-from voxtai.batch import pack
+from voxtai.sim import kernels
+from voxtai.sim.backend import Backend, use_backend
+from voxtai.sim.batch import pack
 from voxtai.errors import VoxtaiError
-from voxtai.mesh import VOXEL_SIZE, build_mesh
+from voxtai.sim.mesh import VOXEL_SIZE, build_mesh
 
 
 MAX_BATCH = 1 << 17  # robots per simulator batch: about 5 GB of state and controllers at the most

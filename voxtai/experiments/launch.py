@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
-from voxtai.config import RunConfig, from_dict, load_config, read_toml, to_toml
+from voxtai.evolve.config import RunConfig, from_dict, load_config, read_toml, to_toml
 from voxtai.errors import VoxtaiError
 from voxtai.files import atomic_write
 
@@ -73,7 +73,7 @@ def split(config: RunConfig, out: Path, reps_per_task: int | None) -> list[Task]
 
 def open_task(task: Task):
     """The task's Run: created, or opened to continue (a retried task resumes its checkpoint)."""
-    from voxtai.runner import Run
+    from voxtai.runs.runner import Run
 
     out = Path(task.out)
     config = task.run_config
@@ -240,7 +240,7 @@ class TransferTask:
 
 def run_transfer_task(task: TransferTask) -> str:
     """Evaluate the slice (idempotent: an existing part file is kept)."""
-    from voxtai.transfer import load_sources, transfer_study, write_rows
+    from voxtai.experiments.transfer import load_sources, transfer_study, write_rows
 
     out = Path(task.out)
     if out.exists():
@@ -254,7 +254,7 @@ def run_transfer_task(task: TransferTask) -> str:
 
 def split_transfer(runs: list[Path], generations, distances, neighbours, shots, seed, out: Path,
                    sources_per_task: int | None) -> list[TransferTask]:
-    from voxtai.transfer import load_sources
+    from voxtai.experiments.transfer import load_sources
 
     n = sum(len(load_sources(Path(r), generations)) for r in runs)
     size = sources_per_task or max(n, 1)

@@ -18,13 +18,13 @@ import torch  # noqa: E402
 from matplotlib import animation  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 
-from voxtai.body import ACTUATORS, H_ACT, RIGID, SOFT, V_ACT, validate_body  # noqa: E402
-from voxtai.config import load_config  # noqa: E402
-from voxtai.controllers import Architecture  # noqa: E402
-from voxtai.episodes import EpisodeConfig, run_episodes  # noqa: E402
+from voxtai.sim.body import ACTUATORS, H_ACT, RIGID, SOFT, V_ACT, validate_body  # noqa: E402
+from voxtai.evolve.config import load_config  # noqa: E402
+from voxtai.control.controllers import Architecture  # noqa: E402
+from voxtai.evolve.episodes import EpisodeConfig, run_episodes  # noqa: E402
 from voxtai.errors import VoxtaiError  # noqa: E402
-from voxtai.mesh import VOXEL_SIZE  # noqa: E402
-from voxtai.sim import BatchSim  # noqa: E402
+from voxtai.sim.mesh import VOXEL_SIZE  # noqa: E402
+from voxtai.sim.simulator import BatchSim  # noqa: E402
 
 BASE_COLOURS = {RIGID: (0.0, 0.0, 0.0), SOFT: (0.6, 0.6, 0.6), H_ACT: (0.99, 0.55, 0.15), V_ACT: (0.2, 0.45, 0.9)}
 REST_VOLUME = VOXEL_SIZE * VOXEL_SIZE
@@ -98,7 +98,7 @@ def gait_strip(gait: Gait, path: Path, interval: int = 50) -> int:
 
 def best_champions(run_dirs: list[Path], count: int) -> list[Path]:
     """The `count` fittest final champions (last saved genome of each repetition) among the runs."""
-    from voxtai.transfer import saved_generations
+    from voxtai.experiments.transfer import saved_generations
 
     found = []
     for run in run_dirs:
@@ -169,7 +169,7 @@ def load_individual(source: Path, generation: int | None, rep: int) -> tuple[np.
     last saved) or from a saved genome file (genomes/*.npz)."""
     source = Path(source)
     if source.is_dir():
-        from voxtai.transfer import saved_generations
+        from voxtai.experiments.transfer import saved_generations
 
         saved = saved_generations(source) if (source / "genomes").is_dir() else []
         if not saved:

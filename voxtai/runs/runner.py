@@ -28,14 +28,14 @@ from typing import Callable
 
 import numpy as np
 
-from voxtai import checkpoint
-from voxtai.backend import use_backend
-from voxtai.body import body_to_string
-from voxtai.config import RunConfig, load_config, to_toml
+from voxtai.runs import checkpoint
+from voxtai.sim.backend import use_backend
+from voxtai.sim.body import body_to_string
+from voxtai.evolve.config import RunConfig, load_config, to_toml
 from voxtai.errors import VoxtaiError
-from voxtai.evolution import Evolution, Member, Repetition
+from voxtai.evolve.evolution import Evolution, Member, Repetition
 from voxtai.files import atomic_write, npz_bytes
-from voxtai.lock import LOCK_NAME, DirectoryLock
+from voxtai.runs.lock import LOCK_NAME, DirectoryLock
 
 FITNESS_HEADER = ["rep", "gen", "best", "mean", "median"]
 GENEALOGY_HEADER = ["rep", "gen", "id", "parent", "mutation", "fitness", "parent_fitness", "survived",

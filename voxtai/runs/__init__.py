@@ -1,0 +1,1 @@
+"""Run directories on disk: logs, genomes, data-only checkpoints, exact resume, one writer."""
