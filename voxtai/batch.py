@@ -32,7 +32,7 @@ class Topology:
     rest_pos: torch.Tensor  # (B, NP, 2) real, Walker-v0 start positions
 
 
-def _side_flags(mesh: Mesh) -> np.ndarray:
+def side_flags(mesh: Mesh) -> np.ndarray:
     flags = mesh.voxel_surface_side.astype(np.int32)
     outward_start = mesh.voxel_points  # side s runs from corner s to corner s+1 (TL, TR, BR, BL)
     starts = mesh.edge_ends[mesh.voxel_edges, 0]
@@ -68,7 +68,7 @@ def pack(meshes: list[Mesh], device: torch.device, dtype: torch.dtype) -> Topolo
         arrays["edge_act"][r, : m.n_edges] = m.edge_actuators
         arrays["vox_points"][r, : m.n_voxels] = m.voxel_points
         arrays["vox_edges"][r, : m.n_voxels] = m.voxel_edges
-        arrays["vox_flags"][r, : m.n_voxels] = _side_flags(m)
+        arrays["vox_flags"][r, : m.n_voxels] = side_flags(m)
         arrays["vox_info"][r, : m.n_voxels, :2] = m.voxel_cell
         arrays["vox_info"][r, : m.n_voxels, 2] = m.voxel_material
         arrays["rest_pos"][r, : m.n_points] = m.pos

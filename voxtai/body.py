@@ -15,6 +15,7 @@ from voxtai.errors import VoxtaiError
 
 EMPTY, RIGID, SOFT, H_ACT, V_ACT = 0, 1, 2, 3, 4
 N_MATERIALS = 5
+FIXED = 5  # terrain only: its points never move
 ACTUATORS = (H_ACT, V_ACT)
 
 # Paper §7.1: all four are made of horizontal actuators only.

@@ -11,16 +11,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from voxtai.body import ACTUATORS, EMPTY, H_ACT, RIGID, SOFT, V_ACT, validate_body
+from voxtai.body import ACTUATORS, EMPTY, FIXED, H_ACT, RIGID, SOFT, V_ACT, validate_body
 
 VOXEL_SIZE = 0.1
 ORIGIN = (1, 1)  # Walker-v0 places the body array's lower-left corner at world grid (1, 1)
+KEEPS_K = (RIGID, FIXED)  # cells whose sides keep the rigid constant in pass 2
 
 K_RIGID = 3e8 / 3.5
 K_SOFT = 3e8 / 6
 K_ACT = 3e8 / 5
 SIDE_K = {RIGID: K_RIGID, SOFT: K_SOFT, H_ACT: K_ACT, V_ACT: K_ACT}
-DIAG_K = {RIGID: K_RIGID / 2, SOFT: K_SOFT / 4, H_ACT: K_ACT / 2, V_ACT: K_ACT / 2}
+DIAG_K = {RIGID: K_RIGID / 2, FIXED: K_RIGID / 2, SOFT: K_SOFT / 4, H_ACT: K_ACT / 2, V_ACT: K_ACT / 2}
 SIDE_L0 = VOXEL_SIZE
 DIAG_L0 = math.sqrt(VOXEL_SIZE * VOXEL_SIZE + VOXEL_SIZE * VOXEL_SIZE)
 
@@ -104,13 +105,18 @@ _CORNER_SOURCES = {
 _CORNER_OFFSET = {TL: (0, 0), TR: (0, 1), BL: (1, 0), BR: (1, 1)}  # (row, col) of the corner
 
 
-def build_mesh(body, name: str = "body") -> Mesh:
-    """Build the EvoGym mesh of a (validated) body placed at Walker-v0's start position."""
-    body = validate_body(body, name)
+def build_mesh(body, name: str = "body", origin: tuple[int, int] = ORIGIN) -> Mesh:
+    """Build the EvoGym mesh of a (validated) body whose array's lower-left corner is at world
+    grid cell `origin` (Walker-v0's start cell by default)."""
+    return object_mesh(validate_body(body, name), origin)
+
+
+def object_mesh(body: np.ndarray, origin: tuple[int, int]) -> Mesh:
+    """The mesh of any fully connected object, fixed terrain (material 5) included."""
     rows, cols = body.shape
     flags = _neighbour_flags(body)
     h = VOXEL_SIZE
-    x0, y0 = ORIGIN
+    x0, y0 = origin
     top_y = y0 * h + rows * h
 
     pos: list[tuple[float, float]] = []
@@ -154,7 +160,7 @@ def build_mesh(body, name: str = "body") -> Mesh:
     diagonals: dict[tuple[int, int], list[int]] = {}
     for cell in cells:  # Pass 2: material constants for sides (later cells win), then diagonals
         material = int(body[cell])
-        if material != RIGID:
+        if material not in KEEPS_K:
             for e in sides[cell]:
                 ks[e] = SIDE_K[material]
         own = corners[cell]

@@ -1,0 +1,51 @@
+"""The recorded task worlds against EvoGym: terrain points and the robot's start placement."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from voxtai.errors import VoxtaiError
+from voxtai.mesh import VOXEL_SIZE, build_mesh
+from voxtai.worlds import TASK_NAMES, load_world, terrain_arrays
+
+CASES = sorted((Path(__file__).parent / "data" / "tasks").glob("*.npz"))
+
+
+@pytest.mark.parametrize("task", TASK_NAMES)
+def test_terrain_points_are_evogyms(task):
+    """voxtai's terrain mesh of every object has EvoGym's points, bit for bit in voxel units."""
+    for t in load_world(task).terrain:
+        np.testing.assert_array_equal(t.mesh.pos.T / VOXEL_SIZE, t.evogym_points, err_msg=t.name)
+
+
+def test_every_task_has_two_references():
+    tasks = sorted(str(np.load(p)["task"]) for p in CASES)
+    assert tasks == sorted(TASK_NAMES * 2)
+
+
+@pytest.mark.parametrize("path", CASES, ids=[p.stem for p in CASES])
+def test_start_placement_is_evogyms(path):
+    with np.load(path) as d:
+        world = load_world(str(d["task"]))
+        mesh = build_mesh(d["body"], origin=world.robot_cell)
+        np.testing.assert_array_equal(mesh.pos.T / VOXEL_SIZE, d["pos"][0])
+        assert len(d["reward"]) <= world.max_episode_steps
+
+
+def test_terrain_arrays_index_surface_voxels():
+    import torch
+    arrays = terrain_arrays(load_world("UpStepper-v0"), torch.device("cpu"), torch.float64)
+    grid = arrays.grid.numpy()
+    hit = grid[grid >= 0]
+    assert sorted(hit) == list(range(len(arrays.corners)))
+    # each indexed voxel's box lies in its cell
+    rows, cols = np.nonzero(grid >= 0)
+    box = arrays.box.numpy()[grid[rows, cols]]
+    np.testing.assert_allclose(box[:, 0], cols * VOXEL_SIZE, atol=1e-12)
+    np.testing.assert_allclose(box[:, 1], rows * VOXEL_SIZE, atol=1e-12)
+
+
+def test_unknown_task_lists_the_known_ones():
+    with pytest.raises(VoxtaiError, match="known tasks: Walker-v0, UpStepper-v0"):
+        load_world("Walker-v9")
