@@ -267,7 +267,7 @@ def surface_pairs(pair_bits: tmpl, surface: tmpl, n_surf, VP: tmpl, VRC: tmpl):
 
 @ti.func
 def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP: tmpl, VF: tmpl,
-             pair_bits: tmpl):
+             pair_bits: tmpl, walker: tmpl, ter_corners: tmpl, ter_box: tmpl, ter_flags: tmpl, ter_grid: tmpl):
     """Contact forces C from P and vel_true U; returns the instability count (spec §3.6, §4).
 
     As in EvoGym, a touching pair of robot surface voxels contributes R(X->Y) and R(Y->X) twice
@@ -276,6 +276,11 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
     traversal (spec §4), which matters at the level of round-off. `box` row ix is the bounding box
     (x_lo, y_lo, x_hi, y_hi) of surface voxel `surface[ix]`; `pair_bits` describes every pair of
     surface voxels (see surface_pairs).
+
+    The terrain is Walker-v0's ground row, computed in place, when `walker` is set; otherwise the
+    task's surface terrain voxels (worlds.TerrainArrays), found through their cell grid: the cells
+    around X's box, column by column, each row bottom to top (on a one-row ground the same pairs
+    in the same order as Walker-v0's).
     """
     for j in range(2 * n):
         C[j] = 0.0
@@ -301,10 +306,19 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
         x_hi = ti.Vector([box[ix, 2], box[ix, 3]])
         # Terrain voxels that can touch X: a conservative index range, then the exact box test.
         g_lo = ti.max(ti.cast(ti.floor(x_lo[0] / H), ti.i32) - 1, 0)
-        g_hi = ti.min(ti.cast(ti.floor(x_hi[0] / H), ti.i32) + 1, GROUND_VOXELS - 1)
         n_terrain = 0
-        if x_lo[1] <= H:
-            n_terrain = ti.max(g_hi - g_lo + 1, 0)
+        r_lo = 0
+        n_rows = 0
+        if ti.static(walker):
+            g_hi = ti.min(ti.cast(ti.floor(x_hi[0] / H), ti.i32) + 1, GROUND_VOXELS - 1)
+            if x_lo[1] <= H:
+                n_terrain = ti.max(g_hi - g_lo + 1, 0)
+        else:
+            g_hi = ti.min(ti.cast(ti.floor(x_hi[0] / H), ti.i32) + 1, ter_grid.shape[1] - 1)
+            r_lo = ti.max(ti.cast(ti.floor(x_lo[1] / H), ti.i32) - 1, 0)
+            r_hi = ti.min(ti.cast(ti.floor(x_hi[1] / H), ti.i32) + 1, ter_grid.shape[0] - 1)
+            n_rows = ti.max(r_hi - r_lo + 1, 0)
+            n_terrain = ti.max(g_hi - g_lo + 1, 0) * n_rows
         # Robot pairs once (X < Y), then terrain; one loop keeps one inlined copy of penetrate().
         for iy in range(ix + 1, n_surf + n_terrain):
             touching = False
@@ -325,7 +339,7 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
                     y_hi = ti.Vector([box[iy, 2], box[iy, 3]])
                     yc, yu, yids, yflags = robot_voxel(surface[iy], P, U, VP, VF)
                 k += 1
-            else:
+            elif ti.static(walker):
                 g = g_lo + iy - n_surf
                 if (ti.cast(g, float) * H <= x_hi[0] and x_lo[0] <= ti.cast(g + 1, float) * H
                         and 0.0 <= x_hi[1] and x_lo[1] <= H):
@@ -335,6 +349,19 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
                     yids = ti.Vector([-1, -1, -1, -1])
                     y_lo = ti.Vector([yc[0, 0], yc[2, 1]])
                     y_hi = ti.Vector([yc[1, 0], yc[0, 1]])
+            else:
+                cell = iy - n_surf
+                t = ter_grid[r_lo + cell % n_rows, g_lo + cell // n_rows]
+                if t >= 0:
+                    y_lo = ti.Vector([ter_box[t, 0], ter_box[t, 1]])
+                    y_hi = ti.Vector([ter_box[t, 2], ter_box[t, 3]])
+                    if y_lo[0] <= x_hi[0] and x_lo[0] <= y_hi[0] and y_lo[1] <= x_hi[1] and x_lo[1] <= y_hi[1]:
+                        touching = True
+                        for j in ti.static(range(4)):
+                            yc[j, 0], yc[j, 1] = ter_corners[t, j, 0], ter_corners[t, j, 1]
+                            yflags[j] = ter_flags[t, j]
+                        yu = ti.Matrix.zero(float, 4, 2)
+                        yids = ti.Vector([-1, -1, -1, -1])
             if touching:
                 penetrate(C, times, xc, xu, xids, xflags, yc, yu, yids, yflags, y_lo, y_hi, shared_x)
                 penetrate(C, times, yc, yu, yids, yflags, xc, xu, xids, xflags, x_lo, x_hi, shared_y)
@@ -430,11 +457,16 @@ def com_x(P: tmpl, n):
 
 @ti.kernel
 def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
-            max_edges: ti.template(), max_voxels: ti.template(), actions: arr, pos: arr, vel: arr, vel_true: arr,
-            pos_last: arr, status: arr, metrics: arr, n_points: arr, n_edges: arr, n_voxels: arr,
-            edge_ends: arr, edge_k: arr, edge_l0: arr, edge_act: arr,
-            vox_points: arr, vox_edges: arr, vox_flags: arr, vox_info: arr):
-    """Advance every unfinished robot by up to n_steps env steps with its held `actions`."""
+            max_edges: ti.template(), max_voxels: ti.template(), walker: ti.template(), actions: arr, pos: arr,
+            vel: arr, vel_true: arr, pos_last: arr, status: arr, metrics: arr, n_points: arr, n_edges: arr,
+            n_voxels: arr, edge_ends: arr, edge_k: arr, edge_l0: arr, edge_act: arr,
+            vox_points: arr, vox_edges: arr, vox_flags: arr, vox_info: arr,
+            ter_corners: arr, ter_box: arr, ter_flags: arr, ter_grid: arr):
+    """Advance every unfinished robot by up to n_steps env steps with its held `actions`.
+
+    With `walker` set the terrain is Walker-v0's ground and the kernel ends an episode at its goal;
+    otherwise the terrain is the task's (`ter_*`, see contacts) and only instability ends one here
+    (the task's own goals are judged after each step, tasks.py)."""
     # Taichi's CPU backend hands each thread at least 512 consecutive iterations, which would put
     # a batch of up to 512 robots on one core. With spread = CPU_SPREAD robot b owns iterations
     # b * spread ... and the others are skipped (a few ns each, against ~1e5 cycles per
@@ -513,7 +545,8 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                     unstable = False
                     for _s in range(SUBSTEPS):
                         if not unstable:
-                            overlaps = contacts(P, U, C, box, surface, n_surf, n, VP, VF, pair_bits)
+                            overlaps = contacts(P, U, C, box, surface, n_surf, n, VP, VF, pair_bits, walker,
+                                                ter_corners, ter_box, ter_flags, ter_grid)
                             for j in range(2 * n):
                                 P0[j] = P[j]
                                 V0[j] = V[j]
@@ -559,10 +592,11 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                         after = com_x(P, n)
                         reward = after - before
                         metrics[b, COM_X] = after
-                        if after > GOAL_X:
-                            reward += GOAL_BONUS
-                            status[b, DONE] = 1
-                            status[b, GOAL] = 1
+                        if ti.static(walker):
+                            if after > GOAL_X:
+                                reward += GOAL_BONUS
+                                status[b, DONE] = 1
+                                status[b, GOAL] = 1
                     metrics[b, LAST_REWARD] = reward
                     metrics[b, REWARD_SUM] += reward
 

@@ -1,10 +1,12 @@
-"""BatchSim: many heterogeneous Walker-v0 robots advanced together, state on the device.
+"""BatchSim: many heterogeneous robots advanced together on one task's terrain, state on the device.
 
-    sim = BatchSim([biped, worm], arch="cpu", precision="f64")
+    sim = BatchSim([biped, worm], arch="cpu", precision="f64", task="Walker-v0")
     sim.step(actions)              # (B, max_actuators) target ratios, one env step (30 substeps)
     sim.pos, sim.done, sim.reward  # torch tensors on the simulator's device
 
-A finished robot (goal, instability) is frozen while the others go on.
+A finished robot (goal, instability) is frozen while the others go on. Walker-v0 runs on the
+kernel's analytic ground row (its `fast_ground`); every other task's terrain, from worlds.py,
+through the kernel's general terrain path.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from voxtai.backend import Backend, use_backend
 from voxtai.batch import pack
 from voxtai.errors import VoxtaiError
 from voxtai.mesh import VOXEL_SIZE, build_mesh
+from voxtai.worlds import load_world, terrain_arrays
 
 
 def local_array_sizes(rows: int, cols: int) -> tuple[int, int, int]:
@@ -32,15 +35,18 @@ def local_array_sizes(rows: int, cols: int) -> tuple[int, int, int]:
 
 class BatchSim:
     def __init__(self, bodies: Sequence, names: Sequence[str] | None = None, arch: str = "cpu",
-                 precision: str = "f64"):
+                 precision: str = "f64", task: str = "Walker-v0", fast_ground: bool = True):
         if len(bodies) == 0:
             raise VoxtaiError("a batch needs at least one body")
         self.names = list(names) if names is not None else [f"body {i}" for i in range(len(bodies))]
         if len(self.names) != len(bodies):
             raise VoxtaiError(f"{len(self.names)} names for {len(bodies)} bodies")
+        self.world = load_world(task)
         self.backend: Backend = use_backend(arch, precision)
-        self.meshes = [build_mesh(b, n) for b, n in zip(bodies, self.names)]
+        self.meshes = [build_mesh(b, n, self.world.robot_cell) for b, n in zip(bodies, self.names)]
         dev, dt = self.backend.device, self.backend.dtype
+        self.walker_ground = fast_ground and task == "Walker-v0"
+        self.terrain = terrain_arrays(self.world, dev, dt)
         self.topology = pack(self.meshes, dev, dt)
         shape_p = self.topology.rest_pos.shape
         b = self.topology.edge_k.shape[0]
@@ -66,7 +72,7 @@ class BatchSim:
         return len(self.meshes)
 
     def reset(self) -> None:
-        """Walker-v0 reset: rest positions, zero velocities, goals and rest lengths at build length."""
+        """EvoGym's reset: rest positions, zero velocities, goals and rest lengths at build length."""
         t = self.topology
         self.pos.copy_(t.rest_pos)
         self.pos_last.copy_(t.rest_pos)
@@ -109,10 +115,12 @@ class BatchSim:
         a = self.check_actions(actions)
         t = self.topology
         spread = 1 if self.backend.arch == "cuda" else kernels.CPU_SPREAD
+        g = self.terrain
         kernels.advance(
-            n_steps, spread, *self._local_sizes, a, self.pos, self.vel, self.vel_true, self.pos_last,
-            self.status, self.metrics, t.n_points, t.n_edges, t.n_voxels, t.edge_ends,
+            n_steps, spread, *self._local_sizes, self.walker_ground, a, self.pos, self.vel, self.vel_true,
+            self.pos_last, self.status, self.metrics, t.n_points, t.n_edges, t.n_voxels, t.edge_ends,
             t.edge_k, t.edge_l0, t.edge_act, t.vox_points, t.vox_edges, t.vox_flags, t.vox_info,
+            g.corners, g.box, g.flags, g.grid,
         )
 
     def halt(self, mask: torch.Tensor) -> None:
