@@ -50,11 +50,6 @@ class World:
     sight_dist: int | None
     terrain: tuple[TerrainObject, ...]
 
-    def points(self, names: tuple[str, ...] | None = None) -> np.ndarray:
-        """(n, 2) terrain points (sim units) of the named objects, all by default, in order."""
-        chosen = [t.mesh.pos for t in self.terrain if names is None or t.name in names]
-        return np.concatenate(chosen) if chosen else np.zeros((0, 2))
-
 
 @lru_cache(maxsize=None)
 def load_world(task: str) -> World:

@@ -1,0 +1,148 @@
+"""Batched measurements the tasks' rewards and observations are made of (EvoGym 2.0.0 semantics).
+
+All take robot point arrays (B, NP, 2) in sim units with a (B, NP) mask of real points; padding
+never changes a real robot's value. Sums run point by point in index order (a torch reduction
+may choose its order by the padded shape, and a robot's value must not depend on its batch).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from voxtai.mesh import VOXEL_SIZE
+
+ORIENTATION_PI = 3.1415926  # the constant EvoGym's orientation uses for its 2 pi flip
+TINY_MAGNITUDE = 1e-7
+NEAR_ONE = 0.99999
+HULL_EPS = 1e-12  # sim units^2: cross products this small count as collinear
+HULL_CHUNK = 64  # robots per chunk of the (chunk, NP, NP, NP) hull test
+
+
+def ordered_sum(x: torch.Tensor) -> torch.Tensor:
+    """Sum over dim 1, one index after another (padding must be zero)."""
+    total = x[:, 0]
+    for i in range(1, x.shape[1]):
+        total = total + x[:, i]
+    return total
+
+
+def eigen_sum(x: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
+    """Sum over dim 1 of each robot's first n entries (padding zero) in the order of Eigen's
+    vectorised full reduction on 2-wide packets: two packet accumulators over blocks of 4, the
+    packets combined, one more packet if 2 or 3 entries are left, the two lanes, then an odd last
+    entry. EvoGym's orientation sums this way; its discontinuities make the order visible."""
+    width = x.shape[1] + (-x.shape[1]) % 4
+    x = torch.nn.functional.pad(x, (0, width - x.shape[1]))
+    block_end = (n // 4) * 4
+    acc0 = torch.zeros_like(x[:, :2])
+    acc1 = torch.zeros_like(x[:, :2])
+    for k in range(0, width, 4):
+        inside = (k < block_end)[:, None]
+        acc0 = torch.where(inside, acc0 + x[:, k: k + 2], acc0)
+        acc1 = torch.where(inside, acc1 + x[:, k + 2: k + 4], acc1)
+    acc0 = acc0 + acc1
+    index = block_end.long()[:, None] + torch.arange(2, device=x.device)[None, :]
+    left = torch.gather(x, 1, index.clamp_max(width - 1))
+    acc0 = torch.where((n % 4 >= 2)[:, None], acc0 + left, acc0)
+    res = acc0[:, 0] + acc0[:, 1]
+    last = torch.gather(x, 1, (n.long() - 1)[:, None].clamp_min(0))[:, 0]
+    return torch.where(n % 2 == 1, res + last, res)
+
+
+def eigen_row_sum(x: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
+    """(B, 2) sum over the points (dim 1) of (B, NP, 2), in the order of Eigen's vectorised
+    row-wise reduction of a 2 x n matrix: the first column, then blocks of four columns summed
+    as (c0 + c1) + (c2 + c3) while they end before column 1 + ((n - 1) & ~3), then one by one."""
+    grouped_end = 1 + ((n - 1) & ~3)
+    x = torch.nn.functional.pad(x, (0, 0, 0, 3))
+    total = x[:, 0]
+    for i in range(1, x.shape[1] - 3):
+        block = (i < grouped_end) & ((i - 1) % 4 == 0)
+        single = (i >= grouped_end) & (i < n)
+        quad = (x[:, i] + x[:, i + 1]) + (x[:, i + 2] + x[:, i + 3])
+        total = torch.where(block[:, None], total + quad, torch.where(single[:, None], total + x[:, i], total))
+    return total
+
+
+def mean_point(p: torch.Tensor, mask: torch.Tensor, count: torch.Tensor) -> torch.Tensor:
+    """(B, 2) plain mean of the real points."""
+    return ordered_sum(p * mask[..., None]) / count[:, None]
+
+
+def orientation(p: torch.Tensor, p0: torch.Tensor, mask: torch.Tensor, count: torch.Tensor) -> torch.Tensor:
+    """(B,) EvoGym's orientation estimate in [0, 2 pi): the mean angle between each point's offset
+    from the centre now and at reset, weighted by the reset offset's length; the turning direction
+    is the sign of the summed cross products."""
+    m = mask[..., None]
+    n = mask.sum(dim=1)
+    new = (p - (eigen_row_sum(p * m, n) / count[:, None])[:, None]) * m
+    old = (p0 - (eigen_row_sum(p0 * m, n) / count[:, None])[:, None]) * m
+    mag_new = torch.sqrt(new[..., 0] * new[..., 0] + new[..., 1] * new[..., 1])
+    mag_old = torch.sqrt(old[..., 0] * old[..., 0] + old[..., 1] * old[..., 1])
+    unit_new = torch.where(mag_new[..., None] > 0, new / mag_new.clamp_min(1e-300)[..., None], new)
+    unit_old = torch.where(mag_old[..., None] > 0, old / mag_old.clamp_min(1e-300)[..., None], old)
+    dot = unit_new[..., 0] * unit_old[..., 0] + unit_new[..., 1] * unit_old[..., 1]
+    dot = torch.where(mag_new * mag_old < TINY_MAGNITUDE, NEAR_ONE, dot)
+    dot = torch.where(dot > 1.0, NEAR_ONE, dot)
+    dot = torch.where(dot < -1.0, -NEAR_ONE, dot)
+    angle = eigen_sum(torch.acos(dot) * mag_old * mask, n) / eigen_sum(mag_old * mask, n)
+    cross = eigen_sum((unit_new[..., 0] * unit_old[..., 1] - unit_new[..., 1] * unit_old[..., 0]) * mask, n)
+    return torch.where(cross > 0, 2 * ORIENTATION_PI - angle, angle)
+
+
+def terrain_sight(com_voxels: torch.Tensor, terrain_voxels: torch.Tensor, sight_dist: int,
+                  above: bool, sight_range: float = 5.0) -> torch.Tensor:
+    """(B, 2 sight_dist + 1) EvoGym's floor (or, `above`, ceiling) observation in sim units.
+
+    For each voxel column i = -d..d around the COM (voxel units), the vertical distance from the
+    COM to the highest terrain point below it (lowest above it) whose x lies strictly within
+    half a voxel of COM x + i, clipped to 0..sight_range; sight_range where no point is seen."""
+    tx, ty = terrain_voxels[:, 0], terrain_voxels[:, 1]  # (NT,)
+    cx, cy = com_voxels[:, :1], com_voxels[:, 1:]  # (B, 1)
+    offsets = torch.arange(-sight_dist, sight_dist + 1, device=tx.device, dtype=tx.dtype)
+    lo = cx + (offsets - 0.5)  # (B, K)
+    hi = cx + (offsets + 0.5)
+    side = ty[None, :] > cy if above else ty[None, :] < cy  # (B, NT)
+    near = (tx[None, :] > cx - (sight_dist + 0.5)) & (tx[None, :] < cx + (sight_dist + 0.5)) & side
+    seen = near[:, None, :] & (tx[None, None, :] > lo[..., None]) & (tx[None, None, :] < hi[..., None])
+    if above:
+        nearest = torch.where(seen, ty[None, None, :], math.inf).amin(dim=2)
+        height = torch.where(seen.any(dim=2), nearest, cy + sight_range) - cy
+    else:
+        nearest = torch.where(seen, ty[None, None, :], -math.inf).amax(dim=2)
+        height = cy - torch.where(seen.any(dim=2), nearest, cy - sight_range)
+    return height.clamp(0, sight_range) * VOXEL_SIZE
+
+
+def span(p: torch.Tensor, mask: torch.Tensor, axis: int) -> torch.Tensor:
+    """(B,) extent of the real points along `axis`."""
+    v = p[..., axis]
+    return torch.where(mask, v, -math.inf).amax(dim=1) - torch.where(mask, v, math.inf).amin(dim=1)
+
+
+def hull_area(p: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """(B,) area of the convex hull of the real points (the shoelace sum over hull edges).
+
+    An ordered pair (i, j) of distinct points is a counter-clockwise hull edge when no point lies
+    to its right and every point on its line lies between i and j, so collinear hull points do not
+    split an edge; of coincident points only the first takes part."""
+    out = []
+    for s in range(0, p.shape[0], HULL_CHUNK):
+        q, m = p[s: s + HULL_CHUNK], mask[s: s + HULL_CHUNK]
+        same = (q[:, :, None, :] == q[:, None, :, :]).all(dim=-1)
+        earlier = torch.ones(same.shape[1:], dtype=torch.bool, device=q.device).tril(-1)
+        m = m & ~(same & earlier & m[:, None, :]).any(dim=2)
+        d = q[:, None, :, :] - q[:, :, None, :]  # (b, i, j): p_j - p_i
+        cross = d[:, :, :, None, 0] * d[:, :, None, :, 1] - d[:, :, :, None, 1] * d[:, :, None, :, 0]
+        along = d[:, :, :, None, 0] * d[:, :, None, :, 0] + d[:, :, :, None, 1] * d[:, :, None, :, 1]
+        reach = (d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])[..., None]
+        on_line = cross.abs() <= HULL_EPS
+        fine = (cross > HULL_EPS) | (on_line & (along >= 0) & (along <= reach))
+        fine = fine | ~m[:, None, None, :]
+        pair = m[:, :, None] & m[:, None, :] & ~torch.eye(q.shape[1], dtype=torch.bool, device=q.device)
+        edge = pair & fine.all(dim=3)
+        twice = q[:, :, None, 0] * q[:, None, :, 1] - q[:, None, :, 0] * q[:, :, None, 1]
+        out.append(0.5 * (twice * edge).sum(dim=(1, 2)))
+    return torch.cat(out)
