@@ -28,6 +28,21 @@ def ordered_sum(x: torch.Tensor) -> torch.Tensor:
     return total
 
 
+def exact_sqrt(s: torch.Tensor) -> torch.Tensor:
+    """Correctly rounded sqrt. torch's CPU float64 sqrt can be 1 ulp off, and EvoGym's orientation
+    clamps unit-vector dot products above 1, which turns that ulp into a visible angle: of torch's
+    result and its two neighbours keep the one whose exact square (Dekker) lies closest to s."""
+    r = torch.sqrt(s)
+    cands = torch.stack([torch.nextafter(r, torch.zeros_like(r)), r, torch.nextafter(r, torch.full_like(r, math.inf))])
+    big = cands * 134217729.0  # Veltkamp split: c = hi + lo exactly, hi * hi exact
+    hi = big - (big - cands)
+    lo = cands - hi
+    sq = cands * cands
+    residual = (sq - s) + (((hi * hi - sq) + 2.0 * hi * lo) + lo * lo)
+    best = torch.argmin(torch.abs(residual), dim=0, keepdim=True)
+    return torch.gather(cands, 0, best)[0]
+
+
 def eigen_sum(x: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
     """Sum over dim 1 of each robot's first n entries (padding zero) in the order of Eigen's
     vectorised full reduction on 2-wide packets: two packet accumulators over blocks of 4, the
@@ -79,8 +94,8 @@ def orientation(p: torch.Tensor, p0: torch.Tensor, mask: torch.Tensor, count: to
     n = mask.sum(dim=1)
     new = (p - (eigen_row_sum(p * m, n) / count[:, None])[:, None]) * m
     old = (p0 - (eigen_row_sum(p0 * m, n) / count[:, None])[:, None]) * m
-    mag_new = torch.sqrt(new[..., 0] * new[..., 0] + new[..., 1] * new[..., 1])
-    mag_old = torch.sqrt(old[..., 0] * old[..., 0] + old[..., 1] * old[..., 1])
+    mag_new = exact_sqrt(new[..., 0] * new[..., 0] + new[..., 1] * new[..., 1])
+    mag_old = exact_sqrt(old[..., 0] * old[..., 0] + old[..., 1] * old[..., 1])
     unit_new = torch.where(mag_new[..., None] > 0, new / mag_new.clamp_min(1e-300)[..., None], new)
     unit_old = torch.where(mag_old[..., None] > 0, old / mag_old.clamp_min(1e-300)[..., None], old)
     dot = unit_new[..., 0] * unit_old[..., 0] + unit_new[..., 1] * unit_old[..., 1]
