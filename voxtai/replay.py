@@ -1,10 +1,12 @@
 """Replay recorded action sequences in one batch and judge them against EvoGym's recordings.
 
-A case file (`tests/data/walker_*.npz`, format in tests/data/REFERENCE.md) holds `body` and
-`actions` (T, n_actuators), and optionally EvoGym's `pos`, `ens_envelope`, `ens_final_com_x` and
+A case file (`tests/data/walker_*.npz` and `tests/data/tasks/*.npz`, formats in their
+REFERENCE.md) holds `body` and `actions` (T, n_actuators), optionally a `task` (default
+Walker-v0), and optionally EvoGym's `pos`, `obs`, `ens_envelope`, `ens_final_com_x` and
 `ens_steps`. The parity criterion is the reference README's:
-  short horizon: every point within 1e-6 grid units of EvoGym for the first half of the steps
-                 before chaos onset (first step where the re-run envelope exceeds 1e-6);
+  short horizon: every point within 1e-6 grid units of EvoGym (and every observation entry
+                 within 1e-6, where recorded) for the first half of the steps before chaos
+                 onset (first step where the re-run envelope exceeds 1e-6);
   long horizon:  final COM x inside the widened range of EvoGym and its re-runs, and an
                  episode length within 3 steps of theirs.
 """
@@ -22,6 +24,7 @@ from voxtai.errors import VoxtaiError
 from voxtai.files import atomic_write, npz_bytes
 from voxtai.mesh import VOXEL_SIZE
 from voxtai.sim import BatchSim
+from voxtai.tasks import TaskRun, get_task
 
 SHORT_TOLERANCE = 1e-6  # grid units
 ONSET_THRESHOLD = 1e-6
@@ -35,6 +38,7 @@ class Case:
     body: np.ndarray
     actions: np.ndarray
     reference: dict[str, np.ndarray]
+    task: str = "Walker-v0"
 
 
 @dataclass
@@ -42,7 +46,8 @@ class Trajectory:
     pos: np.ndarray  # (T+1, 2, n_points) grid units
     vel: np.ndarray
     reward: np.ndarray  # (T,)
-    done: np.ndarray  # (T,) bool
+    done: np.ndarray  # (T,) bool: terminated (goal, fall, instability), not the time limit
+    obs: np.ndarray | None = None  # (T+1, n_obs) the task's observation vectors
 
     @property
     def steps(self) -> int:
@@ -57,6 +62,7 @@ class Trajectory:
 class Parity:
     horizon: int  # steps checked by the short-horizon criterion
     short_error: float  # max point error over those steps (grid units)
+    obs_error: float  # max observation error over those steps (0 when none was recorded)
     final_com_x: float
     com_range: tuple[float, float]  # EvoGym's widened range
     steps: int
@@ -66,7 +72,7 @@ class Parity:
 
     @property
     def short_ok(self) -> bool:
-        return self.short_error <= SHORT_TOLERANCE
+        return self.short_error <= SHORT_TOLERANCE and self.obs_error <= SHORT_TOLERANCE
 
     @property
     def com_ok(self) -> bool:
@@ -102,8 +108,10 @@ def load_case(path: str | Path) -> Case:
         raise VoxtaiError(f"{name}: actions have shape {actions.shape}, expected (T, {n_act}) with T >= 1")
     if np.isnan(actions).any():
         raise VoxtaiError(f"{name}: actions contain NaN")
-    reference = {k: v for k, v in arrays.items() if k not in ("body", "actions")}
-    return Case(name, body, actions, reference)
+    reference = {k: v for k, v in arrays.items() if k not in ("body", "actions", "task")}
+    task = str(arrays["task"]) if "task" in arrays else "Walker-v0"
+    get_task(task)
+    return Case(name, body, actions, reference, task)
 
 
 def _host(t: torch.Tensor) -> np.ndarray:
@@ -111,9 +119,24 @@ def _host(t: torch.Tensor) -> np.ndarray:
     return t.detach().to("cpu", torch.float64).numpy().copy()
 
 
-def replay(cases: list[Case], arch: str = "cpu", precision: str = "f64") -> list[Trajectory]:
-    """Run every case's actions, all cases in one batch; each stops at its end or its termination."""
-    sim = BatchSim([c.body for c in cases], names=[c.name for c in cases], arch=arch, precision=precision)
+def replay(cases: list[Case], arch: str = "cpu", precision: str = "f64",
+           observe: bool | None = None) -> list[Trajectory]:
+    """Run every case's actions, one batch per task; each stops at its end, its termination or its
+    task's time limit. Observations are recorded when `observe` (default: for task cases)."""
+    out: list[Trajectory | None] = [None] * len(cases)
+    for task in dict.fromkeys(c.task for c in cases):
+        index = [i for i, c in enumerate(cases) if c.task == task]
+        group = [cases[i] for i in index]
+        wanted = observe if observe is not None else any("obs" in c.reference for c in group)
+        for i, traj in zip(index, _replay_task(group, task, arch, precision, wanted)):
+            out[i] = traj
+    return out
+
+
+def _replay_task(cases: list[Case], task: str, arch: str, precision: str, observe: bool) -> list[Trajectory]:
+    sim = BatchSim([c.body for c in cases], names=[c.name for c in cases], arch=arch, precision=precision,
+                   task=task)
+    run = TaskRun(sim, task)
     lengths = np.array([len(c.actions) for c in cases])
     horizon = int(lengths.max())
     width = sim.max_actuators
@@ -123,16 +146,19 @@ def replay(cases: list[Case], arch: str = "cpu", precision: str = "f64") -> list
         schedule[len(c.actions):, r, : c.actions.shape[1]] = 1.0  # never run: the robot is halted
     schedule = torch.from_numpy(schedule).to(device=sim.backend.device, dtype=sim.backend.dtype)
     pos, vel = [_host(sim.pos)], [_host(sim.vel)]
+    obs = [_host(run.observe())] if observe else []
     rewards, dones = [], []
     ended = np.zeros(len(cases), dtype=bool)
     end_step = lengths.copy()
     for t in range(horizon):
-        sim.step(schedule[t])
+        reward, terminated, truncated = run.step(schedule[t])
         pos.append(_host(sim.pos))
         vel.append(_host(sim.vel))
-        rewards.append(_host(sim.reward))
-        done = sim.done.cpu().numpy()
-        dones.append(done)
+        if observe:
+            obs.append(_host(run.observe()))
+        rewards.append(_host(reward))
+        dones.append(terminated.cpu().numpy())
+        done = run.ended.cpu().numpy()
         newly = done & ~ended
         end_step[newly] = t + 1
         ended |= done
@@ -144,6 +170,8 @@ def replay(cases: list[Case], arch: str = "cpu", precision: str = "f64") -> list
             break
     pos_a, vel_a = np.stack(pos), np.stack(vel)
     rew_a, done_a = np.stack(rewards), np.stack(dones)
+    obs_a = np.stack(obs) if observe else None
+    sizes = run.obs_size.cpu().numpy()
     out = []
     for r, m in enumerate(sim.meshes):
         steps = int(end_step[r])
@@ -152,6 +180,7 @@ def replay(cases: list[Case], arch: str = "cpu", precision: str = "f64") -> list
             vel=vel_a[: steps + 1, r, : m.n_points].transpose(0, 2, 1) / VOXEL_SIZE,
             reward=rew_a[:steps, r].copy(),
             done=done_a[:steps, r].copy(),
+            obs=None if obs_a is None else obs_a[: steps + 1, r, : sizes[r]].copy(),
         ))
     return out
 
@@ -171,6 +200,12 @@ def parity(case: Case, ours: Trajectory) -> Parity | None:
     if ours.pos.shape[2] != ref_pos.shape[2]:
         raise VoxtaiError(f"{case.name}: EvoGym recorded {ref_pos.shape[2]} points, the mesh has {ours.pos.shape[2]}")
     short_error = float(np.abs(ours.pos[: common + 1] - ref_pos[: common + 1]).max())
+    obs_error = 0.0
+    if "obs" in ref and ours.obs is not None:
+        if ours.obs.shape[1] != ref["obs"].shape[1]:
+            raise VoxtaiError(f"{case.name}: EvoGym's observation has {ref['obs'].shape[1]} entries, ours "
+                              f"{ours.obs.shape[1]}")
+        obs_error = float(np.abs(ours.obs[: common + 1] - ref["obs"][: common + 1]).max())
     finals = [float(ref_pos[-1, 0].mean())] + [float(x) for x in ref.get("ens_final_com_x", [])]
     lo, hi = min(finals), max(finals)
     widen = (hi - lo) / 2 + RANGE_MARGIN
@@ -178,14 +213,16 @@ def parity(case: Case, ours: Trajectory) -> Parity | None:
     return Parity(
         horizon=common,
         short_error=short_error,
+        obs_error=obs_error,
         final_com_x=ours.final_com_x,
         com_range=(lo - widen, hi + widen),
         steps=ours.steps,
         reference_steps=(min(lengths), max(lengths)),
         terminated=bool(ours.done[-1]) if ours.steps else False,
-        reference_terminated=bool(ref["done"][-1]) if "done" in ref else False,
+        reference_terminated=bool(ref.get("terminated", ref.get("done", [False]))[-1]),
     )
 
 
 def save_trajectory(path: Path, ours: Trajectory) -> None:
-    atomic_write(path, npz_bytes(pos=ours.pos, vel=ours.vel, reward=ours.reward, done=ours.done))
+    extra = {} if ours.obs is None else {"obs": ours.obs}
+    atomic_write(path, npz_bytes(pos=ours.pos, vel=ours.vel, reward=ours.reward, done=ours.done, **extra))

@@ -68,16 +68,21 @@ def eigen_sum(x: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
 
 def eigen_row_sum(x: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
     """(B, 2) sum over the points (dim 1) of (B, NP, 2), in the order of Eigen's vectorised
-    row-wise reduction of a 2 x n matrix: the first column, then blocks of four columns summed
-    as (c0 + c1) + (c2 + c3) while they end before column 1 + ((n - 1) & ~3), then one by one."""
-    grouped_end = 1 + ((n - 1) & ~3)
-    x = torch.nn.functional.pad(x, (0, 0, 0, 3))
+    row-wise reduction of a 2 x n matrix: the first column, then (n - 1) // 4 blocks of four
+    columns summed as (c0 + c1) + (c2 + c3), then the (n - 1) % 4 last columns one by one."""
+    n = n.long()
+    blocks, rest = (n - 1) // 4, (n - 1) % 4
+    width = 1 + 4 * ((x.shape[1] - 1 + 3) // 4)
+    x = torch.nn.functional.pad(x, (0, 0, 0, width - x.shape[1]))
+    q = x[:, 1:].reshape(x.shape[0], -1, 4, 2)
+    quads = (q[:, :, 0] + q[:, :, 1]) + (q[:, :, 2] + q[:, :, 3])
     total = x[:, 0]
-    for i in range(1, x.shape[1] - 3):
-        block = (i < grouped_end) & ((i - 1) % 4 == 0)
-        single = (i >= grouped_end) & (i < n)
-        quad = (x[:, i] + x[:, i + 1]) + (x[:, i + 2] + x[:, i + 3])
-        total = torch.where(block[:, None], total + quad, torch.where(single[:, None], total + x[:, i], total))
+    for k in range(quads.shape[1]):
+        total = torch.where((k < blocks)[:, None], total + quads[:, k], total)
+    for j in range(3):
+        index = (1 + 4 * blocks + j).clamp_max(width - 1)
+        column = torch.gather(x, 1, index[:, None, None].expand(-1, 1, 2))[:, 0]
+        total = torch.where((j < rest)[:, None], total + column, total)
     return total
 
 
@@ -86,18 +91,23 @@ def mean_point(p: torch.Tensor, mask: torch.Tensor, count: torch.Tensor) -> torc
     return ordered_sum(p * mask[..., None]) / count[:, None]
 
 
-def orientation(p: torch.Tensor, p0: torch.Tensor, mask: torch.Tensor, count: torch.Tensor) -> torch.Tensor:
-    """(B,) EvoGym's orientation estimate in [0, 2 pi): the mean angle between each point's offset
-    from the centre now and at reset, weighted by the reset offset's length; the turning direction
-    is the sign of the summed cross products."""
+def centred(p: torch.Tensor, mask: torch.Tensor, count: torch.Tensor):
+    """Offsets of the real points from their centre (Eigen's sum order), their lengths and unit
+    vectors (a zero offset stays zero): what orientation() compares, at reset and now."""
     m = mask[..., None]
+    off = (p - (eigen_row_sum(p * m, mask.sum(dim=1)) / count[:, None])[:, None]) * m
+    mag = exact_sqrt(off[..., 0] * off[..., 0] + off[..., 1] * off[..., 1])
+    unit = torch.where(mag[..., None] > 0, off / mag.clamp_min(1e-300)[..., None], off)
+    return mag, unit
+
+
+def orientation(p: torch.Tensor, start: tuple, mask: torch.Tensor, count: torch.Tensor) -> torch.Tensor:
+    """(B,) EvoGym's orientation estimate in [0, 2 pi): the mean angle between each point's offset
+    from the centre now and at reset (`start` = centred(reset positions)), weighted by the reset
+    offset's length; the turning direction is the sign of the summed cross products."""
     n = mask.sum(dim=1)
-    new = (p - (eigen_row_sum(p * m, n) / count[:, None])[:, None]) * m
-    old = (p0 - (eigen_row_sum(p0 * m, n) / count[:, None])[:, None]) * m
-    mag_new = exact_sqrt(new[..., 0] * new[..., 0] + new[..., 1] * new[..., 1])
-    mag_old = exact_sqrt(old[..., 0] * old[..., 0] + old[..., 1] * old[..., 1])
-    unit_new = torch.where(mag_new[..., None] > 0, new / mag_new.clamp_min(1e-300)[..., None], new)
-    unit_old = torch.where(mag_old[..., None] > 0, old / mag_old.clamp_min(1e-300)[..., None], old)
+    mag_new, unit_new = centred(p, mask, count)
+    mag_old, unit_old = start
     dot = unit_new[..., 0] * unit_old[..., 0] + unit_new[..., 1] * unit_old[..., 1]
     dot = torch.where(mag_new * mag_old < TINY_MAGNITUDE, NEAR_ONE, dot)
     dot = torch.where(dot > 1.0, NEAR_ONE, dot)

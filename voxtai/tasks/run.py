@@ -31,8 +31,8 @@ def get_task(name: str) -> Task:
 class Frame:
     """The robots' state as a task reads it, measured lazily."""
 
-    def __init__(self, run: "TaskRun", pos: torch.Tensor, vel: torch.Tensor | None = None):
-        self.run, self.raw, self.vel_raw = run, pos, vel
+    def __init__(self, run: "TaskRun", pos: torch.Tensor):
+        self.run, self.raw = run, pos
         self.voxels = pos / VOXEL_SIZE  # EvoSim's voxel units
 
     @cached_property
@@ -45,7 +45,7 @@ class Frame:
 
     @cached_property
     def ort(self) -> torch.Tensor:
-        return measures.orientation(self.raw, self.run.start_pos, self.run.mask, self.run.count)
+        return measures.orientation(self.raw, self.run.start_centred, self.run.mask, self.run.count)
 
     @cached_property
     def area(self) -> torch.Tensor:
@@ -82,8 +82,8 @@ class TaskRun:
         self.truncated = torch.zeros(b, dtype=torch.bool, device=dev)
         self.total_reward = torch.zeros(b, dtype=dt, device=dev)
         self.memory: dict[str, torch.Tensor] = {}
-        self.start_pos = sim.pos.clone()
-        self._last = Frame(self, self.start_pos)
+        self.start_centred = measures.centred(sim.pos, self.mask, self.count)
+        self._last = Frame(self, sim.pos.clone())
         self._layout()
 
     @property
@@ -147,7 +147,7 @@ class TaskRun:
     def observe(self) -> torch.Tensor:
         """(B, max obs size) each robot's EvoGym observation vector, zero padded (`obs_size`)."""
         sim = self.sim
-        frame = Frame(self, sim.pos, sim.vel)
+        frame = self._last  # the state after the last step (or at reset)
         parts = []
         for term in self.task.terms:
             if term == "vel":
