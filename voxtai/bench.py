@@ -3,7 +3,9 @@
 The workload is a mix of the paper's four bodies and random bodies grown by the paper's operator
 (the bodies evolution actually evaluates), driven by a sine schedule, with full physics. EvoGym,
 when asked for, runs the same bodies and actions in a subprocess in the same run, so the ratio
-compares two measurements taken on the same machine at the same time.
+compares two measurements taken on the same machine at the same time. `task` picks any of the
+fixed-terrain tasks: voxtai then times its steps with the task's reward and termination judged
+(TaskRun; Walker-v0's are in the kernel), EvoGym its env.step on that task.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from voxtai.errors import VoxtaiError
 from voxtai.mutation import random_body
 from voxtai.oracle import EVOGYM_BENCH
 from voxtai.sim import BatchSim
+from voxtai.tasks import TaskRun
 
 
 @dataclass
@@ -61,15 +64,19 @@ def _peak_memory_mb(arch: str) -> float:
 class _Timed:
     """One benchmark batch: its simulator and the time step of its action schedule."""
 
-    def __init__(self, batch: int, precision: str, arch: str):
-        self.sim = BatchSim(bench_bodies(batch), arch=arch, precision=precision)
+    def __init__(self, batch: int, precision: str, arch: str, task: str = "Walker-v0"):
+        self.sim = BatchSim(bench_bodies(batch), arch=arch, precision=precision, task=task)
+        self.run = None if task == "Walker-v0" else TaskRun(self.sim, task)
         start = time.perf_counter()
         self._step(0)
         self.first_call_s = time.perf_counter() - start
         self.t = 1
 
     def _step(self, t: int) -> None:
-        self.sim.step(sine_schedule(self.sim, t))
+        if self.run is None:
+            self.sim.step(sine_schedule(self.sim, t))
+        else:
+            self.run.step(sine_schedule(self.sim, t))
         if self.sim.backend.arch == "cuda":
             torch.cuda.synchronize()
 
@@ -85,17 +92,17 @@ class _Timed:
 
 def run_bench(batches: list[int], precisions: list[str], arch: str, steps: int, rounds: int = 3,
               evogym_python: str | None = None, evogym_bodies: int = 8, evogym_steps: int = 200,
-              on_round=None) -> tuple[list[BenchResult], list[float]]:
+              on_round=None, task: str = "Walker-v0") -> tuple[list[BenchResult], list[float]]:
     """Rates of every (precision, batch) in `rounds` rounds; with `evogym_python`, each round
     first times EvoGym, so each ratio compares measurements taken moments apart (this kind of VM
     drifts by tens of % within minutes). Returns the results and EvoGym's rate of every round."""
     results, evogym_rates = [], []
     for precision in precisions:
-        timed = [_Timed(b, precision, arch) for b in batches]
+        timed = [_Timed(b, precision, arch, task) for b in batches]
         rates = [[] for _ in batches]
         ratios = [[] for _ in batches]
         for _ in range(rounds):
-            evogym = run_evogym(evogym_python, evogym_bodies, evogym_steps) if evogym_python else None
+            evogym = run_evogym(evogym_python, evogym_bodies, evogym_steps, task) if evogym_python else None
             if evogym is not None:
                 evogym_rates.append(evogym)
             for i, t in enumerate(timed):
@@ -117,12 +124,12 @@ def run_voxtai(batch: int, steps: int, precision: str, arch: str, repeats: int =
     return run_bench([batch], [precision], arch, steps, repeats)[0][0]
 
 
-def run_evogym(python: str, n_bodies: int, steps: int) -> float:
+def run_evogym(python: str, n_bodies: int, steps: int, task: str = "Walker-v0") -> float:
     """Robot-steps/s of one EvoGym process on the first `n_bodies` bodies of the same mix."""
     bodies = [b.tolist() for b in bench_bodies(n_bodies)]
     with tempfile.TemporaryDirectory() as tmp:
         job = Path(tmp) / "job.json"
-        job.write_text(json.dumps({"bodies": bodies, "steps": steps}))
+        job.write_text(json.dumps({"bodies": bodies, "steps": steps, "task": task}))
         try:
             proc = subprocess.run([python, str(EVOGYM_BENCH), str(job)], capture_output=True, text=True,
                                   timeout=1800)

@@ -55,21 +55,60 @@ def replay(
     with console.status(f"replaying {len(loaded)} case(s) on {arch}/{precision}"):
         trajectories = run_replay(loaded, arch=arch, precision=precision)
     table = Table(title=f"replay ({arch}, {precision})")
-    for col in ("case", "steps", "EvoGym steps", "short-horizon max err", "horizon", "final COM x",
-                "EvoGym range", "verdict"):
+    for col in ("case", "task", "steps", "EvoGym steps", "short-horizon max err", "obs err", "horizon",
+                "final COM x", "EvoGym range", "verdict"):
         table.add_column(col)
     for case, traj in zip(loaded, trajectories):
         save_trajectory(out / f"{case.name}.npz", traj)
         p = parity(case, traj)
         if p is None:
-            table.add_row(case.name, str(traj.steps), "-", "-", "-", f"{traj.final_com_x:.4f}", "-", "-")
+            table.add_row(case.name, case.task, str(traj.steps), "-", "-", "-", "-", f"{traj.final_com_x:.4f}",
+                          "-", "-")
             continue
         verdict = ("short " + ("ok" if p.short_ok else "FAIL") + ", long " + ("ok" if p.long_ok else "miss"))
-        table.add_row(case.name, str(p.steps), f"{p.reference_steps[0]}-{p.reference_steps[1]}",
-                      f"{p.short_error:.2e}", str(p.horizon), f"{p.final_com_x:.4f}",
+        table.add_row(case.name, case.task, str(p.steps), f"{p.reference_steps[0]}-{p.reference_steps[1]}",
+                      f"{p.short_error:.2e}", f"{p.obs_error:.2e}", str(p.horizon), f"{p.final_com_x:.4f}",
                       f"[{p.com_range[0]:.3f}, {p.com_range[1]:.3f}]", verdict)
     console.print(table)
     console.print(f"trajectories written to {out}/")
+
+
+@app.command()
+@one_line_errors
+def tasks(
+    references: Optional[Path] = typer.Option(None, "--references", metavar="DIR",
+                                              help="replay the EvoGym recordings in DIR (e.g. tests/data/tasks)"),
+):
+    """Every task: episode length, observation layout and size (n = robot points), and with
+    --references the parity of its EvoGym recordings (cases passing short / long criterion)."""
+    from voxtai.tasks import TASKS
+    from voxtai.worlds import load_world
+
+    passed: dict[str, list[tuple[bool, bool]]] = {}
+    if references is not None:
+        from voxtai.replay import load_case, parity, replay as run_replay
+
+        cases = [load_case(p) for p in sorted(references.glob("*.npz"))]
+        if not cases:
+            raise VoxtaiError(f"{references}: no .npz case files")
+        with console.status(f"replaying {len(cases)} reference(s)"):
+            for case, traj in zip(cases, run_replay(cases)):
+                p = parity(case, traj)
+                passed.setdefault(case.task, []).append((p.short_ok, p.long_ok))
+    widths = {"vel": 2, "ort": 1, "rel": 0}
+    table = Table(title="voxtai tasks (EvoGym 2.0.0)")
+    for col in ("task", "steps", "observation", "size", "parity short / long"):
+        table.add_column(col)
+    for name, task in TASKS.items():
+        world = load_world(name)
+        sight = 2 * (world.sight_dist or 0) + 1
+        fixed = sum(widths.get(t, sight) for t in task.terms)
+        verdict = "-"
+        if name in passed:
+            v = passed[name]
+            verdict = f"{sum(a for a, _ in v)}/{len(v)} / {sum(b for _, b in v)}/{len(v)}"
+        table.add_row(name, str(world.max_episode_steps), " ".join(task.terms), f"{fixed} + 2n", verdict)
+    console.print(table)
 
 
 @app.command()
@@ -87,6 +126,7 @@ def bench(
     episodes: bool = typer.Option(False, "--episodes",
                                   help="full 500-step episodes with controllers (default batch 17 170 1700)"),
     controller: List[str] = typer.Option(["modular", "global"], "--controller", help="with --episodes"),
+    task: str = typer.Option("Walker-v0", "--task", help="any task of `voxtai tasks`"),
 ):
     """Robot-steps/s (1 step = 30 substeps) on a mix of paper and random bodies.
 
@@ -101,18 +141,21 @@ def bench(
         raise VoxtaiError("--batch, --steps and --rounds must be positive")
     for p in precision:
         use_backend(arch, p)  # validates names and the device before any long run
+    from voxtai.worlds import check_task
+
+    check_task(task)
     if episodes:
         given = [b for b in batch] if batch != [64, 256, 1024, 4096] else [17, 170, 1700]
         return _bench_episodes(given, controller, precision, arch)
     with Progress(console=console, transient=True) as progress:
         what = "rounds (EvoGym, then each batch)" if vs_evogym else "rounds"
-        task = progress.add_task(what, total=rounds * len(precision))
+        bar = progress.add_task(what, total=rounds * len(precision))
         results, evogym_rates = run_bench(batch, precision, arch, steps, rounds, vs_evogym, evogym_bodies,
-                                          evogym_steps, on_round=lambda: progress.advance(task))
+                                          evogym_steps, on_round=lambda: progress.advance(bar), task=task)
     if evogym_rates:
         console.print(f"EvoGym 2.0.0, one process: median {median(evogym_rates):,.0f} robot-steps/s "
                       f"over {len(evogym_rates)} timings ({min(evogym_rates):,.0f}-{max(evogym_rates):,.0f})")
-    table = Table(title=f"voxtai bench ({arch}; medians of {rounds} rounds)")
+    table = Table(title=f"voxtai bench {task} ({arch}; medians of {rounds} rounds)")
     columns = ["batch", "precision", "robot-steps/s", "x EvoGym", "lowest x", "first call s", "peak MB"]
     for col in columns:
         table.add_column(col, justify="right")

@@ -1,7 +1,7 @@
-"""Time EvoGym 2.0.0's Walker-v0 on given bodies and actions, in one process.
+"""Time EvoGym 2.0.0's env.step on one task (Walker-v0 by default) for given bodies, in one process.
 
 Run with a Python that has `evogym==2.0.0`: python evogym_bench.py JOB.json -> JSON on stdout.
-JOB: {"bodies": [[[...]]], "steps": N}. Actions are the benchmark's sine schedule.
+JOB: {"bodies": [[[...]]], "steps": N, "task": "UpStepper-v0" (optional)}. Actions are the benchmark's sine schedule.
 """
 
 import json
@@ -19,14 +19,14 @@ def sine_actions(t, n):
 def main():
     job = json.load(open(sys.argv[1]))
     import gymnasium as gym
-    import evogym.envs  # noqa: F401  (registers Walker-v0)
+    import evogym.envs  # noqa: F401  (registers the tasks)
     from evogym import get_full_connectivity
 
     total_steps = 0
     total_time = 0.0
     for body in job["bodies"]:
         body = np.array(body)
-        env = gym.make("Walker-v0", body=body, connections=get_full_connectivity(body))
+        env = gym.make(job.get("task", "Walker-v0"), body=body, connections=get_full_connectivity(body))
         env.reset(seed=0)
         n = env.action_space.shape[0]
         start = time.perf_counter()
