@@ -193,28 +193,32 @@ def evaluate(
     genome: Optional[Path] = typer.Option(None, "--genome", help=".npy vector or .npz with 'genome'"),
     seed: int = typer.Option(0, "--seed", help="seed of a fresh controller when no genome is given"),
     fitness: str = typer.Option("paper", "--fitness", help="paper (Eq. 1) or code (Walker-v0 return)"),
-    steps: int = typer.Option(500, "--steps"),
+    steps: int = typer.Option(500, "--steps", help="Walker-v0's episode; other tasks run their own length"),
+    task: str = typer.Option("Walker-v0", "--task", help="any of `voxtai tasks`"),
     precision: str = PrecisionOpt,
     arch: str = ArchOpt,
 ):
-    """Evaluate one controller on one or more bodies (fitness = min over bodies)."""
+    """Evaluate one controller on one or more bodies (fitness = min over bodies; on tasks other
+    than Walker-v0 the summed task reward)."""
     import torch
 
     from voxtai.body import load_body
-    from voxtai.controllers import Architecture, init_genomes
-    from voxtai.episodes import EpisodeConfig, Individual, evaluate as run_evaluate
+    from voxtai.controllers import init_genomes
+    from voxtai.episodes import EpisodeConfig, Individual, evaluate as run_evaluate, task_architecture
     from voxtai.genomes import load_genome
     from voxtai.mesh import VOXEL_SIZE
 
-    config = EpisodeConfig(controller=controller, steps=steps, fitness=fitness, arch=arch, precision=precision)
+    config = EpisodeConfig(controller=controller, steps=steps, fitness=fitness, arch=arch, precision=precision,
+                           task=task)
     bodies = [load_body(b) for b in body]
-    network = Architecture(controller)
+    network = task_architecture(controller, task)
     if genome is not None:
         vector = load_genome(genome, network)
     else:
         vector = init_genomes(network, 1, torch.Generator().manual_seed(seed))[0]
     result = run_evaluate([Individual(bodies, vector, "controller")], config)
-    table = Table(title=f"{controller} controller, fitness ({fitness}) = {result.fitness[0]:.4f}")
+    kind = fitness if task == "Walker-v0" else "summed reward"
+    table = Table(title=f"{task}: {controller} controller, fitness ({kind}) = {result.fitness[0]:.4f}")
     for col in ("body", "fitness", "distance (voxels)", "steps", "ended by"):
         table.add_column(col)
     for k, name in enumerate(body):
@@ -294,6 +298,7 @@ def _evolve(run) -> None:
 
 
 _CONFIG = typer.Option(None, "--config", help="TOML file (configs/*.toml); options override it")
+_TASK = typer.Option(None, "--task", help="any of `voxtai tasks` (default Walker-v0)")
 _LAUNCHER = typer.Option("local", "--launcher", help="local, ray or slurm (submitit)")
 _REPS_PER_TASK = typer.Option(None, "--reps-per-task", help="cut the repetitions into groups of K, one task each")
 _RAY_ADDRESS = typer.Option(None, "--ray-address", help="Ray cluster (default $RAY_ADDRESS, else a local one)")
@@ -318,6 +323,7 @@ def coopt(
     reps: Optional[int] = typer.Option(None, "--reps"),
     generations: Optional[int] = typer.Option(None, "--generations"),
     seed: Optional[int] = typer.Option(None, "--seed", help="repetition k uses seed + k"),
+    task: Optional[str] = _TASK,
     config: Optional[Path] = _CONFIG,
     out: Optional[Path] = _OUT,
     resume: bool = _RESUME,
@@ -330,7 +336,7 @@ def coopt(
 ):
     """Co-optimise body and controller (paper 4.1); all repetitions in one batch."""
     _study("coopt", "coopt", config, out, resume,
-           dict(controller=controller, reps=reps, generations=generations, seed=seed),
+           dict(controller=controller, reps=reps, generations=generations, seed=seed, task=task),
            _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus))
 
 
@@ -342,6 +348,7 @@ def fixed(
     reps: Optional[int] = typer.Option(None, "--reps"),
     generations: Optional[int] = typer.Option(None, "--generations"),
     seed: Optional[int] = typer.Option(None, "--seed", help="repetition k uses seed + k"),
+    task: Optional[str] = _TASK,
     config: Optional[Path] = _CONFIG,
     out: Optional[Path] = _OUT,
     resume: bool = _RESUME,
@@ -356,7 +363,7 @@ def fixed(
     name = "fixed-" + "-".join(body) if body and all(b.isalpha() for b in body) else "fixed"
     _study("fixed", name, config, out, resume,
            dict(bodies=list(body) if body else None, controller=controller, reps=reps,
-                generations=generations, seed=seed),
+                generations=generations, seed=seed, task=task),
            _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus))
 
 

@@ -14,6 +14,7 @@ from voxtai.controllers import KINDS
 from voxtai.episodes import FITNESS_KINDS
 from voxtai.errors import VoxtaiError
 from voxtai.mutation import VARIANTS
+from voxtai.worlds import TASK_NAMES
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -47,6 +48,7 @@ class RunConfig:
     checkpoint_every: int = 50
     arch: str = "cpu"
     precision: str = "f64"
+    task: str = "Walker-v0"  # any of `voxtai tasks`; left out of config.toml when it is Walker-v0
 
     @property
     def total_generations(self) -> int:
@@ -82,6 +84,8 @@ class RunConfig:
             bad("controller_sigma", "must be 0 or more")
         if self.body_mutation not in VARIANTS:
             bad("body_mutation", f"choose one of {', '.join(VARIANTS)}")
+        if self.task not in TASK_NAMES:
+            bad("task", f"choose one of {', '.join(TASK_NAMES)}")
         if self.fitness not in FITNESS_KINDS:
             bad("fitness", f"choose {' or '.join(FITNESS_KINDS)}")
         if self.arch not in ARCHES:
@@ -146,6 +150,8 @@ def to_toml(config: RunConfig) -> str:
     lines = []
     for f in fields(RunConfig):
         v = getattr(config, f.name)
+        if f.name == "task" and v == f.default:  # Walker-v0 runs keep their config.toml as it was
+            continue
         if isinstance(v, bool):
             text = "true" if v else "false"
         elif isinstance(v, str):

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import torch
 
 from voxtai.errors import VoxtaiError
-from voxtai.observations import INPUTS, ROW_WIDTH
+from voxtai.observations import INPUTS, row_width
 
 HIDDEN = 32
 KINDS = ("modular", "global")
@@ -102,7 +102,7 @@ class Policy:
     """A population's weights, laid out once per episode for the batched forward pass."""
 
     arch: Architecture
-    w1t: torch.Tensor  # (B, 208, 32): rows past the 201 inputs are zero (observations.ROW_WIDTH)
+    w1t: torch.Tensor  # (B, 208, 32): rows past the inputs are zero (observations.row_width)
     b1: torch.Tensor  # (B, 1, 32)
     w2t: torch.Tensor  # (B, 32, max(outputs, 8)), zero columns past the outputs
     b2: torch.Tensor  # (B, 1, max(outputs, 8))
@@ -110,7 +110,8 @@ class Policy:
     @classmethod
     def of(cls, arch: Architecture, genomes: torch.Tensor) -> "Policy":
         w1, b1, w2, b2 = arch.layers(genomes)
-        w1t = torch.nn.functional.pad(w1.transpose(1, 2), (0, 0, 0, ROW_WIDTH - arch.inputs)).contiguous()
+        w1t = torch.nn.functional.pad(w1.transpose(1, 2), (0, 0, 0, row_width(arch.inputs) - arch.inputs))
+        w1t = w1t.contiguous()
         pad = max(arch.outputs, MIN_BLAS_DIM) - arch.outputs
         w2t = torch.nn.functional.pad(w2.transpose(1, 2), (0, pad)).contiguous()
         b2 = torch.nn.functional.pad(b2, (0, pad)).unsqueeze(1)

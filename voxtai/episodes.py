@@ -6,6 +6,10 @@ others go on. Fitness (paper, Eq. 1) = dx + 1[goal] - 0.01 T + 5 - 3 1[unstable]
 dx + 1[goal] + 0.01 (limit - T) - 3 1[unstable] so a robot that runs to the limit scores dx for
 any limit (identical to Eq. 1 at the paper's 500). `fitness="code"` is the plain Walker-v0 return
 dx + 1[goal] - 3 1[unstable]. Multi-body individuals score the minimum over their bodies.
+
+On any other task (`task`, tasks/) an episode is the task's own: it lasts the task's
+max_episode_steps (`steps` is Walker-v0's), ends where EvoGym's task ends it, and its fitness is
+the summed task reward; the controllers get the task's terrain sight after the paper's inputs.
 """
 
 from __future__ import annotations
@@ -20,7 +24,9 @@ import torch
 from voxtai.bridge import Bridge
 from voxtai.controllers import Architecture
 from voxtai.errors import VoxtaiError
+from voxtai.observations import INPUTS
 from voxtai.sim import BatchSim
+from voxtai.tasks import DEFAULT_TASK, TaskRun, sight_inputs
 
 FITNESS_KINDS = ("paper", "code")
 
@@ -34,13 +40,19 @@ class EpisodeConfig:
     volume_bug: bool = False
     arch: str = "cpu"
     precision: str = "f64"
+    task: str = DEFAULT_TASK
 
     def __post_init__(self):
         if self.fitness not in FITNESS_KINDS:
             raise VoxtaiError(f"unknown fitness {self.fitness!r}; choose paper or code")
         if self.steps < 1 or self.action_repeat < 1:
             raise VoxtaiError("episode steps and action repeat must be positive")
-        Architecture(self.controller)  # validates the name
+        task_architecture(self.controller, self.task)  # validates both names
+
+
+def task_architecture(controller: str, task: str = DEFAULT_TASK) -> Architecture:
+    """The paper's controller with the task's terrain-sight inputs appended."""
+    return Architecture(controller, inputs=INPUTS + sight_inputs(task))
 
 
 @dataclass
@@ -58,7 +70,7 @@ class Evaluation:
     body_fitness: np.ndarray  # (N, K)
     distance: np.ndarray  # (N, K) COM x change, sim units
     steps: np.ndarray  # (N, K) env steps executed (the unstable one included)
-    reason: np.ndarray  # (N, K) 'goal' | 'unstable' | 'time'
+    reason: np.ndarray  # (N, K) 'goal' | 'unstable' | 'time', or 'ended' (a task's own end)
     query_times: list[int] = field(default_factory=list)  # time inputs seen, first robot
     seconds: float = 0.0
     bridge_seconds: float = 0.0  # observations + controller, the torch side
@@ -71,11 +83,15 @@ def _synchronize(sim: BatchSim) -> None:
 
 def run_episodes(sim: BatchSim, arch: Architecture, genomes: torch.Tensor, config: EpisodeConfig,
                  after_query: Callable[[BatchSim], None] | None = None):
-    """Drive `sim` (fresh from reset) with one genome per robot; returns (query_times, bridge_s).
+    """Drive `sim` (fresh from reset) with one genome per robot; returns (query_times, bridge_s,
+    the TaskRun on tasks other than Walker-v0, else None).
 
     `after_query(sim)` (e.g. a recorder) runs after each held action block."""
-    to_actions = Bridge(sim, arch, genomes, config.volume_bug)
-    queries = -(-config.steps // config.action_repeat)
+    run = None if config.task == DEFAULT_TASK else TaskRun(sim, config.task)
+    sight = run.sight if run is not None and run.task.sight_terms else None
+    to_actions = Bridge(sim, arch, genomes, config.volume_bug, sight)
+    steps = config.steps if run is None else run.limit
+    queries = -(-steps // config.action_repeat)
     times, bridge = [], 0.0
     for q in range(queries):
         if bool(sim.done.all()):
@@ -85,14 +101,25 @@ def run_episodes(sim: BatchSim, arch: Architecture, genomes: torch.Tensor, confi
         _synchronize(sim)
         bridge += time.perf_counter() - start
         times.append(int(clock[0, 0]))
-        sim.step(act, min(config.action_repeat, config.steps - q * config.action_repeat))
+        held = min(config.action_repeat, steps - q * config.action_repeat)
+        if run is None:
+            sim.step(act, held)
+        else:
+            for _ in range(held):
+                run.step(act)
         if after_query is not None:
             after_query(sim)
-    return times, bridge
+    return times, bridge, run
 
 
-def fitness_of(sim: BatchSim, config: EpisodeConfig):
+def fitness_of(sim: BatchSim, config: EpisodeConfig, run: TaskRun | None = None):
     """Per-robot fitness, distance, executed steps and termination reason."""
+    if run is not None:
+        unstable = sim.unstable.cpu().numpy()
+        reason = np.where(unstable, "unstable", np.where(run.terminated.cpu().numpy(), "ended", "time"))
+        dx = (sim.com_x - sim.com_x0).double().cpu().numpy()
+        return (run.total_reward.double().cpu().numpy(), dx, run.steps.cpu().numpy().astype(np.int64),
+                reason)
     unstable = sim.unstable.double().cpu().numpy()
     goal = sim.reached_goal.double().cpu().numpy()
     executed = sim.steps.double().cpu().numpy() + unstable
@@ -108,7 +135,7 @@ def evaluate(individuals: list[Individual], config: EpisodeConfig) -> Evaluation
     """Evaluate every individual on each of its bodies, all in one simulator batch."""
     if not individuals:
         raise VoxtaiError("nothing to evaluate")
-    arch = Architecture(config.controller)
+    arch = task_architecture(config.controller, config.task)
     owners, bodies, names, genomes = [], [], [], []
     for i, ind in enumerate(individuals):
         if not ind.bodies:
@@ -120,12 +147,12 @@ def evaluate(individuals: list[Individual], config: EpisodeConfig) -> Evaluation
             names.append(ind.name if len(ind.bodies) == 1 else f"{ind.name} body {k}")
             genomes.append(genome)
     start = time.perf_counter()
-    sim = BatchSim(bodies, names=names, arch=config.arch, precision=config.precision)
+    sim = BatchSim(bodies, names=names, arch=config.arch, precision=config.precision, task=config.task)
     shapes = sorted({m.body.shape for m in sim.meshes})
     if len(shapes) != 1 or shapes[0][0] * shapes[0][1] != arch.cells:
         raise VoxtaiError(f"controllers expect bodies in one {arch.cells}-cell box (5x5); got {shapes}")
-    query_times, bridge = run_episodes(sim, arch, torch.stack(genomes), config)
-    score, dx, executed, reason = fitness_of(sim, config)
+    query_times, bridge, run = run_episodes(sim, arch, torch.stack(genomes), config)
+    score, dx, executed, reason = fitness_of(sim, config, run)
     seconds = time.perf_counter() - start
     n, k = len(individuals), max(len(ind.bodies) for ind in individuals)
     body_fitness = np.full((n, k), np.nan)

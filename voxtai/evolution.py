@@ -19,8 +19,8 @@ import torch
 
 from voxtai.body import load_body
 from voxtai.config import RunConfig
-from voxtai.controllers import Architecture, init_genomes
-from voxtai.episodes import EpisodeConfig, Evaluation, Individual, evaluate
+from voxtai.controllers import init_genomes
+from voxtai.episodes import EpisodeConfig, Evaluation, Individual, evaluate, task_architecture
 from voxtai.mutation import mutate_body, mutate_controllers, random_body
 from voxtai.selection import select
 
@@ -77,11 +77,11 @@ class Evolution:
 
     def __init__(self, config: RunConfig):
         self.config = config
-        self.arch = Architecture(config.controller)
+        self.arch = task_architecture(config.controller, config.task)
         self.fixed_bodies = [load_body(b) for b in config.bodies]
         self.episode = EpisodeConfig(controller=config.controller, steps=config.episode_steps,
                                      fitness=config.fitness, volume_bug=config.int_volume_bug,
-                                     arch=config.arch, precision=config.precision)
+                                     arch=config.arch, precision=config.precision, task=config.task)
 
     @property
     def evolves_bodies(self) -> bool:

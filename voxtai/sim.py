@@ -21,7 +21,7 @@ from voxtai.backend import Backend, use_backend
 from voxtai.batch import pack
 from voxtai.errors import VoxtaiError
 from voxtai.mesh import VOXEL_SIZE, build_mesh
-from voxtai.worlds import load_world, terrain_arrays
+from voxtai.worlds import check_start, load_world, terrain_arrays
 
 
 def local_array_sizes(rows: int, cols: int) -> tuple[int, int, int]:
@@ -44,6 +44,8 @@ class BatchSim:
         self.world = load_world(task)
         self.backend: Backend = use_backend(arch, precision)
         self.meshes = [build_mesh(b, n, self.world.robot_cell) for b, n in zip(bodies, self.names)]
+        for m, n in zip(self.meshes, self.names):
+            check_start(self.world, m.body, n)
         dev, dt = self.backend.device, self.backend.dtype
         self.walker_ground = fast_ground and task == "Walker-v0"
         self.terrain = terrain_arrays(self.world, dev, dt)

@@ -1,7 +1,8 @@
 """A whole study in one command: co-optimisation for both controllers, fixed and joint runs,
 a transfer study, the figures and the statistics report (`voxtai study --config FILE`).
 
-Study file (TOML): `controllers = [...]`, then sections [coopt], [fixed], [joint] holding run
+Study file (TOML): `controllers = [...]`, optionally `tasks = [...]` (every run once per task, in
+`<task>/<run>`; a `task` key inside a section sets one task), then sections [coopt], [fixed], [joint] holding run
 settings (keys of RunConfig; [fixed] runs one study per body in `bodies`, [joint] one study on
 all of them) and [transfer] with distances, neighbours, generations (co-opt generations to sample;
 default the last) and seed. A missing section is skipped. Re-running continues unfinished runs
@@ -18,8 +19,9 @@ from voxtai.body import NAMED_BODIES
 from voxtai.config import RunConfig, from_dict, read_toml
 from voxtai.controllers import KINDS
 from voxtai.errors import VoxtaiError
+from voxtai.worlds import TASK_NAMES
 
-SECTIONS = ("controllers", "coopt", "fixed", "joint", "transfer")
+SECTIONS = ("controllers", "tasks", "coopt", "fixed", "joint", "transfer")
 TRANSFER_KEYS = {"distances": [1, 2, 3, 4, 5], "neighbours": 20, "generations": [], "seed": 0}
 
 
@@ -39,22 +41,26 @@ def load_study(path: Path) -> StudyPlan:
     controllers = data.get("controllers", list(KINDS))
     if not controllers or any(c not in KINDS for c in controllers):
         raise VoxtaiError(f"{path}: controllers = {controllers!r}: choose from {', '.join(KINDS)}")
+    tasks = data.get("tasks", [None])
+    if "tasks" in data and (not isinstance(tasks, list) or not tasks or any(t not in TASK_NAMES for t in tasks)):
+        raise VoxtaiError(f"{path}: tasks = {tasks!r}: choose from {', '.join(TASK_NAMES)}")
     runs: list[tuple[str, RunConfig]] = []
-    for section in ("coopt", "fixed", "joint"):
+    for task, section in ((t, s) for t in tasks for s in ("coopt", "fixed", "joint")):
         if section not in data:
             continue
-        settings = dict(data[section])
+        settings = dict(data[section], **({"task": task} if task else {}))
+        where = f"{task}/" if task else ""
         fixed_bodies = settings.pop("bodies", list(NAMED_BODIES)) if section == "fixed" else []
         for c in controllers:
             if section == "coopt":
-                runs.append((f"coopt-{c}", from_dict({**settings, "experiment": "coopt", "controller": c},
+                runs.append((f"{where}coopt-{c}", from_dict({**settings, "experiment": "coopt", "controller": c},
                                                     f"{path} [coopt]")))
             elif section == "fixed":
                 for b in fixed_bodies:
-                    runs.append((f"fixed-{b}-{c}", from_dict(
+                    runs.append((f"{where}fixed-{b}-{c}", from_dict(
                         {**settings, "experiment": "fixed", "controller": c, "bodies": [b]}, f"{path} [fixed]")))
             else:
-                runs.append((f"joint-{c}", from_dict(
+                runs.append((f"{where}joint-{c}", from_dict(
                     {"bodies": list(NAMED_BODIES), **settings, "experiment": "fixed", "controller": c},
                     f"{path} [joint]")))
     transfer = None

@@ -132,7 +132,7 @@ def transfer_study(sources: list[Source], distances: list[int], count: int = 20,
     # Group by the episode settings that must be shared inside one batch.
     def key(job: Job):
         c = sources[job.source].config
-        return (c.controller, c.fitness, c.episode_steps, c.int_volume_bug, c.precision, arch or c.arch)
+        return (c.controller, c.fitness, c.episode_steps, c.int_volume_bug, c.precision, arch or c.arch, c.task)
 
     scores: dict[int, np.ndarray] = {}
     per_job = (1 + ONE_SHOT_CHILDREN) if one_shot else 1
@@ -140,9 +140,9 @@ def transfer_study(sources: list[Source], distances: list[int], count: int = 20,
     for j, job in enumerate(jobs):
         groups.setdefault(key(job), []).append(j)
     done = 0
-    for (controller, fitness, steps, bug, precision, device), members in groups.items():
+    for (controller, fitness, steps, bug, precision, device, task), members in groups.items():
         config = EpisodeConfig(controller=controller, steps=steps, fitness=fitness, volume_bug=bug,
-                               arch=device, precision=precision)
+                               arch=device, precision=precision, task=task)  # each run's own task
         step = max(1, max_batch // per_job)
         for start in range(0, len(members), step):
             chunk = members[start:start + step]

@@ -63,6 +63,22 @@ def load_world(task: str) -> World:
                  data.get("sight_dist"), terrain)
 
 
+def check_start(world: World, body: np.ndarray, name: str) -> None:
+    """EvoGym refuses a body whose voxels would overlap terrain at the task's start cell."""
+    x0, y0 = world.robot_cell
+    rows = body.shape[0]
+    r, c = np.nonzero(body)
+    robot = {(int(x0 + cc), int(y0 + rows - 1 - rr)) for rr, cc in zip(r, c)}
+    terrain = set()
+    for t in world.terrain:
+        tr, tc = np.nonzero(t.mesh.body)
+        terrain |= {(int(t.cell[0] + cc), int(t.cell[1] + t.mesh.body.shape[0] - 1 - rr)) for rr, cc in zip(tr, tc)}
+    clash = sorted(robot & terrain)
+    if clash:
+        raise VoxtaiError(f"{name}: does not fit {world.task}'s start area (body placed at cell {x0, y0} overlaps "
+                          f"its terrain at {', '.join(map(str, clash[:4]))}{' ...' if len(clash) > 4 else ''})")
+
+
 @dataclass
 class TerrainArrays:
     """The kernel's view of the terrain: surface voxels only, any number of objects."""

@@ -2,5 +2,15 @@
 
 from voxtai.tasks.catalog import TASKS, Task
 from voxtai.tasks.run import Frame, TaskRun, get_task
+from voxtai.worlds import load_world
 
-__all__ = ["TASKS", "Task", "TaskRun", "Frame", "get_task"]
+DEFAULT_TASK = "Walker-v0"
+
+
+def sight_inputs(name: str) -> int:
+    """How many terrain-sight values a task appends to the controllers' inputs (0 on Walker-v0)."""
+    task = get_task(name)
+    return len(task.sight_terms) * (2 * (load_world(name).sight_dist or 0) + 1)
+
+
+__all__ = ["TASKS", "Task", "TaskRun", "Frame", "get_task", "sight_inputs", "DEFAULT_TASK"]

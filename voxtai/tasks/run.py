@@ -115,6 +115,15 @@ class TaskRun:
         self._last = after
         return reward, term, trunc
 
+    def sight(self) -> torch.Tensor:
+        """(B, sight inputs) the task's terrain-sight terms (floor, ceil) now: what the paper's
+        controllers get appended to their inputs on this task."""
+        return torch.cat([self._sight_term(t) for t in self.task.sight_terms], dim=1)
+
+    def _sight_term(self, term: str) -> torch.Tensor:
+        return measures.terrain_sight(self._last.com_voxels, self.sight_voxels, self.sight_dist,
+                                      above=term == "ceil")
+
     # Observations: every term for the whole batch, then one gather into each robot's layout.
     def _layout(self) -> None:
         sim, dev = self.sim, self.sim.pos.device
@@ -159,7 +168,6 @@ class TaskRun:
                 rel = (frame.voxels - frame.com_voxels[:, None]) * VOXEL_SIZE * self.mask[..., None]
                 parts += [rel[..., 0], rel[..., 1]]
             else:
-                parts.append(measures.terrain_sight(frame.com_voxels, self.sight_voxels, self.sight_dist,
-                                                    above=term == "ceil"))
+                parts.append(self._sight_term(term))
         parts.append(torch.zeros_like(parts[0][:, :1]))
         return torch.gather(torch.cat(parts, dim=1), 1, self._obs_index)

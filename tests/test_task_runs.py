@@ -1,0 +1,79 @@
+"""Tasks in the study's machinery: controller inputs, fitness, configs and study files."""
+
+import numpy as np
+import pytest
+import torch
+
+from voxtai.body import named_body
+from voxtai.config import RunConfig, from_dict, to_toml
+from voxtai.controllers import init_genomes
+from voxtai.episodes import EpisodeConfig, Individual, evaluate, run_episodes, task_architecture
+from voxtai.errors import VoxtaiError
+from voxtai.observations import INPUTS
+from voxtai.sim import BatchSim
+from voxtai.study import load_study
+from voxtai.tasks import TaskRun, sight_inputs
+
+
+def test_sight_inputs_per_task():
+    assert sight_inputs("Walker-v0") == 0
+    assert sight_inputs("UpStepper-v0") == 11  # floor, sight distance 5
+    assert sight_inputs("Climber-v2") == 7  # ceiling, sight distance 3
+    assert sight_inputs("Jumper-v0") == 5
+    assert task_architecture("modular", "UpStepper-v0").inputs == INPUTS + 11
+
+
+def test_task_fitness_is_the_summed_reward_and_the_episode_the_tasks():
+    config = EpisodeConfig(controller="modular", task="Climber-v0")
+    arch = task_architecture("modular", "Climber-v0")
+    genome = init_genomes(arch, 1, torch.Generator().manual_seed(3))[0]
+    result = evaluate([Individual([named_body("worm")], genome)], config)
+    sim = BatchSim([named_body("worm")], task="Climber-v0")
+    _, _, run = run_episodes(sim, arch, genome[None], config)
+    assert result.steps[0, 0] == 400 == int(run.steps[0])  # Climber-v0's max_episode_steps
+    assert result.fitness[0] == float(run.total_reward[0])
+    dy = float(sim.pos[0, :, 1].mean() - sim.topology.rest_pos[0, : sim.meshes[0].n_points, 1].mean())
+    assert result.fitness[0] == pytest.approx(dy, abs=1e-9)  # Climber-v0 rewards the COM's rise
+
+
+def test_controllers_see_the_terrain_ahead():
+    """Same genome, same body, the floor term changed: the sight inputs reach the actions."""
+    from voxtai.bridge import Bridge
+
+    arch = task_architecture("modular", "UpStepper-v0")
+    genome = init_genomes(arch, 1, torch.Generator().manual_seed(0))
+    sim = BatchSim([named_body("biped")], task="UpStepper-v0")
+    run = TaskRun(sim, "UpStepper-v0")
+    seen = run.sight()
+    assert seen.shape == (1, 11) and torch.equal(seen[0], run.observe()[0, -11:])
+    plain, _ = Bridge(sim, arch, genome, sight=run.sight)()
+    blind, _ = Bridge(sim, arch, genome, sight=lambda: torch.zeros_like(seen))()
+    assert not torch.equal(plain, blind)
+
+
+def test_walker_config_files_do_not_change():
+    text = to_toml(RunConfig())
+    assert "task" not in text
+    assert from_dict({}).task == "Walker-v0"  # old config.toml files load as Walker-v0
+    assert 'task = "Hurdler-v0"' in to_toml(RunConfig(task="Hurdler-v0"))
+
+
+def test_unknown_task_in_a_config():
+    with pytest.raises(VoxtaiError, match="task = 'Runner-v0': choose one of Walker-v0, UpStepper-v0"):
+        from_dict({"task": "Runner-v0"}).validate()
+
+
+def test_study_file_runs_every_run_per_task(tmp_path):
+    study = tmp_path / "s.toml"
+    study.write_text('controllers = ["modular"]\ntasks = ["UpStepper-v0", "Climber-v0"]\n[coopt]\nreps = 1\n')
+    plan = load_study(study)
+    assert [(n, c.task) for n, c in plan.runs] == [("UpStepper-v0/coopt-modular", "UpStepper-v0"),
+                                                   ("Climber-v0/coopt-modular", "Climber-v0")]
+    study.write_text('tasks = ["Nope-v0"]\n[coopt]\n')
+    with pytest.raises(VoxtaiError, match="tasks = \\['Nope-v0'\\]"):
+        load_study(study)
+
+
+def test_body_that_does_not_fit_the_start_area():
+    with pytest.raises(VoxtaiError, match="wide: does not fit Climber-v0's start area"):
+        BatchSim([np.full((1, 7), 3)], names=["wide"], task="Climber-v0")
