@@ -77,3 +77,12 @@ def test_study_file_runs_every_run_per_task(tmp_path):
 def test_body_that_does_not_fit_the_start_area():
     with pytest.raises(VoxtaiError, match="wide: does not fit Climber-v0's start area"):
         BatchSim([np.full((1, 7), 3)], names=["wide"], task="Climber-v0")
+
+
+def test_hull_area_ignores_collinear_and_repeated_points():
+    from voxtai.tasks.measures import hull_area
+
+    square = [[0, 0], [2, 0], [1, 0], [2, 2], [0, 2], [0, 1], [1, 1], [2, 2], [1, 2]]  # edge midpoints, a repeat
+    tri = [[0, 0], [3, 0], [0, 3], [1, 1], [0, 0]] + [[0, 0]] * 4  # padding rows are not read
+    p = torch.tensor([square, tri], dtype=torch.float64)
+    assert hull_area(p, torch.tensor([9, 5], dtype=torch.int32)).tolist() == [4.0, 4.5]

@@ -12,12 +12,11 @@ import math
 import torch
 
 from voxtai.mesh import VOXEL_SIZE
+from voxtai.tasks.hull import hull_area_kernel
 
 ORIENTATION_PI = 3.1415926  # the constant EvoGym's orientation uses for its 2 pi flip
 TINY_MAGNITUDE = 1e-7
 NEAR_ONE = 0.99999
-HULL_EPS = 1e-12  # sim units^2: cross products this small count as collinear
-HULL_CHUNK = 64  # robots per chunk of the (chunk, NP, NP, NP) hull test
 
 
 def ordered_sum(x: torch.Tensor) -> torch.Tensor:
@@ -147,27 +146,8 @@ def span(p: torch.Tensor, mask: torch.Tensor, axis: int) -> torch.Tensor:
     return torch.where(mask, v, -math.inf).amax(dim=1) - torch.where(mask, v, math.inf).amin(dim=1)
 
 
-def hull_area(p: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """(B,) area of the convex hull of the real points (the shoelace sum over hull edges).
-
-    An ordered pair (i, j) of distinct points is a counter-clockwise hull edge when no point lies
-    to its right and every point on its line lies between i and j, so collinear hull points do not
-    split an edge; of coincident points only the first takes part."""
-    out = []
-    for s in range(0, p.shape[0], HULL_CHUNK):
-        q, m = p[s: s + HULL_CHUNK], mask[s: s + HULL_CHUNK]
-        same = (q[:, :, None, :] == q[:, None, :, :]).all(dim=-1)
-        earlier = torch.ones(same.shape[1:], dtype=torch.bool, device=q.device).tril(-1)
-        m = m & ~(same & earlier & m[:, None, :]).any(dim=2)
-        d = q[:, None, :, :] - q[:, :, None, :]  # (b, i, j): p_j - p_i
-        cross = d[:, :, :, None, 0] * d[:, :, None, :, 1] - d[:, :, :, None, 1] * d[:, :, None, :, 0]
-        along = d[:, :, :, None, 0] * d[:, :, None, :, 0] + d[:, :, :, None, 1] * d[:, :, None, :, 1]
-        reach = (d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])[..., None]
-        on_line = cross.abs() <= HULL_EPS
-        fine = (cross > HULL_EPS) | (on_line & (along >= 0) & (along <= reach))
-        fine = fine | ~m[:, None, None, :]
-        pair = m[:, :, None] & m[:, None, :] & ~torch.eye(q.shape[1], dtype=torch.bool, device=q.device)
-        edge = pair & fine.all(dim=3)
-        twice = q[:, :, None, 0] * q[:, None, :, 1] - q[:, None, :, 0] * q[:, :, None, 1]
-        out.append(0.5 * (twice * edge).sum(dim=(1, 2)))
-    return torch.cat(out)
+def hull_area(p: torch.Tensor, n_points: torch.Tensor) -> torch.Tensor:
+    """(B,) area of the convex hull of each robot's first n_points points (hull.py)."""
+    area = torch.zeros(p.shape[0], dtype=p.dtype, device=p.device)
+    hull_area_kernel(p.shape[1], p.contiguous(), n_points, area)
+    return area

@@ -9,6 +9,7 @@ multiplies back) so that observations match EvoGym's to the last bits where they
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from functools import cached_property
 
 import numpy as np
@@ -22,6 +23,19 @@ from voxtai.tasks.catalog import TASKS, Task
 from voxtai.worlds import check_task
 
 UNSTABLE_PENALTY = 3.0
+
+
+@contextmanager
+def one_thread():
+    """Run the tasks' many small torch ops on one CPU thread. Above 32768 elements torch wakes its
+    OpenMP pool for every op, and on a busy 2-core machine each wake-up costs milliseconds (measured:
+    2.3 ms against 30 us for a (1024, 36) multiply-add), far more than the arithmetic."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def get_task(name: str) -> Task:
@@ -49,7 +63,7 @@ class Frame:
 
     @cached_property
     def area(self) -> torch.Tensor:
-        return measures.hull_area(self.voxels * VOXEL_SIZE, self.run.mask)
+        return measures.hull_area(self.voxels * VOXEL_SIZE, self.run.sim.topology.n_points)
 
     @cached_property
     def span_x(self) -> torch.Tensor:
@@ -96,14 +110,15 @@ class TaskRun:
         active = ~self.ended
         unstable_before = sim.unstable.clone()
         sim.step(actions, 1)
-        after = Frame(self, sim.pos.clone())
-        if self.task.judge is None:
-            reward, term = sim.reward.clone(), sim.done.clone()
-        else:
-            reward, term = self.task.judge(self._last, after, self.memory)
-            unstable = sim.unstable & ~unstable_before
-            reward = reward - UNSTABLE_PENALTY * unstable
-            term = term | unstable
+        with one_thread():
+            after = Frame(self, sim.pos.clone())
+            if self.task.judge is None:
+                reward, term = sim.reward.clone(), sim.done.clone()
+            else:
+                reward, term = self.task.judge(self._last, after, self.memory)
+                unstable = sim.unstable & ~unstable_before
+                reward = reward - UNSTABLE_PENALTY * unstable
+                term = term | unstable
         reward = torch.where(active, reward, torch.zeros_like(reward))
         self.steps += active.to(self.steps.dtype)
         term = term & active
@@ -118,7 +133,8 @@ class TaskRun:
     def sight(self) -> torch.Tensor:
         """(B, sight inputs) the task's terrain-sight terms (floor, ceil) now: what the paper's
         controllers get appended to their inputs on this task."""
-        return torch.cat([self._sight_term(t) for t in self.task.sight_terms], dim=1)
+        with one_thread():
+            return torch.cat([self._sight_term(t) for t in self.task.sight_terms], dim=1)
 
     def _sight_term(self, term: str) -> torch.Tensor:
         return measures.terrain_sight(self._last.com_voxels, self.sight_voxels, self.sight_dist,
@@ -155,6 +171,10 @@ class TaskRun:
 
     def observe(self) -> torch.Tensor:
         """(B, max obs size) each robot's EvoGym observation vector, zero padded (`obs_size`)."""
+        with one_thread():
+            return self._observe()
+
+    def _observe(self) -> torch.Tensor:
         sim = self.sim
         frame = self._last  # the state after the last step (or at reset)
         parts = []
