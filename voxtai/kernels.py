@@ -48,6 +48,7 @@ ACTION_MIN, ACTION_MAX = 0.6, 1.6
 
 CPU_SPREAD = 512  # see advance()
 FAR_PAIR = 256  # see surface_pairs()
+CELL_SLACK = 1e-6  # cells; see contacts()
 
 # Robot status and metric columns.
 DONE, STEPS, UNSTABLE, GOAL = range(4)
@@ -305,18 +306,24 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
         x_lo = ti.Vector([box[ix, 0], box[ix, 1]])
         x_hi = ti.Vector([box[ix, 2], box[ix, 3]])
         # Terrain voxels that can touch X: a conservative index range, then the exact box test.
-        g_lo = ti.max(ti.cast(ti.floor(x_lo[0] / H), ti.i32) - 1, 0)
+        g_lo = 0
         n_terrain = 0
         r_lo = 0
         n_rows = 0
         if ti.static(walker):
+            g_lo = ti.max(ti.cast(ti.floor(x_lo[0] / H), ti.i32) - 1, 0)
             g_hi = ti.min(ti.cast(ti.floor(x_hi[0] / H), ti.i32) + 1, GROUND_VOXELS - 1)
             if x_lo[1] <= H:
                 n_terrain = ti.max(g_hi - g_lo + 1, 0)
         else:
-            g_hi = ti.min(ti.cast(ti.floor(x_hi[0] / H), ti.i32) + 1, ter_grid.shape[1] - 1)
-            r_lo = ti.max(ti.cast(ti.floor(x_lo[1] / H), ti.i32) - 1, 0)
-            r_hi = ti.min(ti.cast(ti.floor(x_hi[1] / H), ti.i32) + 1, ter_grid.shape[0] - 1)
+            # Cell (r, c) spans [c h, (c + 1) h] x [r h, (r + 1) h] up to round-off, so only cells
+            # with x_lo / h - 1 <= c <= x_hi / h can touch the box; CELL_SLACK covers the round-off.
+            lo = x_lo / H - (1.0 + CELL_SLACK)
+            hi = x_hi / H + CELL_SLACK
+            g_lo = ti.max(ti.cast(ti.ceil(lo[0]), ti.i32), 0)
+            g_hi = ti.min(ti.cast(ti.floor(hi[0]), ti.i32), ter_grid.shape[1] - 1)
+            r_lo = ti.max(ti.cast(ti.ceil(lo[1]), ti.i32), 0)
+            r_hi = ti.min(ti.cast(ti.floor(hi[1]), ti.i32), ter_grid.shape[0] - 1)
             n_rows = ti.max(r_hi - r_lo + 1, 0)
             n_terrain = ti.max(g_hi - g_lo + 1, 0) * n_rows
         # Robot pairs once (X < Y), then terrain; one loop keeps one inlined copy of penetrate().
