@@ -31,15 +31,18 @@ def exact_sqrt(s: torch.Tensor) -> torch.Tensor:
     """Correctly rounded sqrt. torch's CPU float64 sqrt can be 1 ulp off, and EvoGym's orientation
     clamps unit-vector dot products above 1, which turns that ulp into a visible angle: of torch's
     result and its two neighbours keep the one whose exact square (Dekker) lies closest to s."""
+    def miss(c):  # |c * c - s|, with c * c split exactly (Veltkamp, Dekker)
+        big = c * 134217729.0
+        hi = big - (big - c)
+        lo = c - hi
+        sq = c * c
+        return torch.abs((sq - s) + (((hi * hi - sq) + 2.0 * hi * lo) + lo * lo))
+
     r = torch.sqrt(s)
-    cands = torch.stack([torch.nextafter(r, torch.zeros_like(r)), r, torch.nextafter(r, torch.full_like(r, math.inf))])
-    big = cands * 134217729.0  # Veltkamp split: c = hi + lo exactly, hi * hi exact
-    hi = big - (big - cands)
-    lo = cands - hi
-    sq = cands * cands
-    residual = (sq - s) + (((hi * hi - sq) + 2.0 * hi * lo) + lo * lo)
-    best = torch.argmin(torch.abs(residual), dim=0, keepdim=True)
-    return torch.gather(cands, 0, best)[0]
+    down, up = torch.nextafter(r, torch.zeros_like(r)), torch.nextafter(r, torch.full_like(r, math.inf))
+    m_r, m_down, m_up = miss(r), miss(down), miss(up)
+    best = torch.where(m_down < m_r, down, r)
+    return torch.where(m_up < torch.minimum(m_r, m_down), up, best)
 
 
 def eigen_sum(x: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
