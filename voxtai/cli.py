@@ -562,14 +562,14 @@ def render(
     interval: int = typer.Option(50, "--interval", help="steps between frames of the strip"),
 ):
     """Render a gait: a strip of frames like the paper's Fig. 4, or an animated GIF."""
-    from voxtai.analysis.render import gait_animation, gait_strip, load_individual, record_gait
+    from voxtai.analysis.render import gait_animation, gait_strip, load_individual, record_gait, run_settings
 
     if out.suffix not in (".png", ".gif"):
         raise VoxtaiError(f"{out}: --out must end in .png (strip) or .gif (animation)")
     if interval < 1:
         raise VoxtaiError("--interval must be at least 1")
     body, controller, genome = load_individual(source, generation, rep)
-    gait = record_gait(body, controller, genome)
+    gait = record_gait(body, controller, genome, **run_settings(source))
     out.parent.mkdir(parents=True, exist_ok=True)
     frames = gait_strip(gait, out, interval) if out.suffix == ".png" else gait_animation(gait, out)
     console.print(f"{out}: {frames} frames")

@@ -21,7 +21,8 @@ from matplotlib.collections import PolyCollection  # noqa: E402
 from voxtai.sim.body import ACTUATORS, H_ACT, RIGID, SOFT, V_ACT, validate_body  # noqa: E402
 from voxtai.evolve.config import load_config  # noqa: E402
 from voxtai.control.controllers import Architecture  # noqa: E402
-from voxtai.evolve.episodes import EpisodeConfig, run_episodes  # noqa: E402
+from voxtai.sim.tasks import DEFAULT_TASK  # noqa: E402
+from voxtai.evolve.episodes import EpisodeConfig, run_episodes, task_architecture  # noqa: E402
 from voxtai.errors import VoxtaiError  # noqa: E402
 from voxtai.sim.mesh import VOXEL_SIZE  # noqa: E402
 from voxtai.sim.simulator import BatchSim  # noqa: E402
@@ -38,12 +39,14 @@ class Gait:
     polygons: np.ndarray  # (F, n_voxels, 4, 2) sim units, corners TL, TR, BR, BL
     volumes: np.ndarray  # (F, n_voxels)
     materials: np.ndarray  # (n_voxels,)
+    terrain: np.ndarray  # (n_terrain_voxels, 4, 2) the task's fixed terrain, same corner order
 
 
 def record_gait(body: np.ndarray, controller: str, genome: torch.Tensor, steps: int = 500,
-                precision: str = "f64") -> Gait:
-    """Run one episode and keep every voxel's corners at each control step (every 4 env steps)."""
-    sim = BatchSim([body], names=["rendered body"], precision=precision)
+                precision: str = "f64", task: str = DEFAULT_TASK) -> Gait:
+    """Run one episode of `task` and keep every voxel's corners at each control step (every 4 env
+    steps); `steps` is Walker-v0's episode length (other tasks run their own)."""
+    sim = BatchSim([body], names=["rendered body"], precision=precision, task=task)
     n_vox = sim.meshes[0].n_voxels
     frames, volumes, at = [], [], []
 
@@ -54,9 +57,23 @@ def record_gait(body: np.ndarray, controller: str, genome: torch.Tensor, steps: 
             at.append(int(s.steps[0]))
 
     keep(sim)  # the reset state, step 0
-    arch = Architecture(controller)
-    run_episodes(sim, arch, arch.check(genome)[:1], EpisodeConfig(controller, steps=steps, precision=precision), keep)
-    return Gait(np.array(at), np.stack(frames), np.stack(volumes), sim.meshes[0].voxel_material.copy())
+    arch = task_architecture(controller, task)
+    config = EpisodeConfig(controller, steps=steps, precision=precision, task=task)
+    run_episodes(sim, arch, arch.check(genome)[:1], config, keep)
+    terrain = [t.mesh.pos[t.mesh.voxel_points] for t in sim.world.terrain]
+    return Gait(np.array(at), np.stack(frames), np.stack(volumes), sim.meshes[0].voxel_material.copy(),
+                np.concatenate(terrain) if terrain else np.zeros((0, 4, 2)))
+
+
+def run_settings(source: Path) -> dict:
+    """record_gait's task, episode length and precision from the run a genome file or run directory
+    belongs to (its config.toml), or the defaults for a loose genome file."""
+    source = Path(source)
+    config = source / "config.toml" if source.is_dir() else source.parent.parent / "config.toml"
+    if not config.exists():
+        return {}
+    c = load_config(config)
+    return {"task": c.task, "steps": c.episode_steps, "precision": c.precision}
 
 
 def voxel_colours(materials: np.ndarray, volumes: np.ndarray) -> np.ndarray:
@@ -118,10 +135,12 @@ def champion_strips(run_dirs: list[Path], out: Path, count: int = 3, interval: i
     fig, axes = plt.subplots(len(champions), 1, figsize=(10, 2.2 * len(champions)), squeeze=False)
     for ax, path in zip(axes[:, 0], champions):
         body, controller, genome = load_individual(path, None, 0)
-        config = load_config(path.parent.parent / "config.toml")  # the run's episode length and precision
-        gait = record_gait(body, controller, genome, steps=config.episode_steps, precision=config.precision)
+        settings = run_settings(path)
+        gait = record_gait(body, controller, genome, **settings)
+        task = settings.get("task", DEFAULT_TASK)
         with np.load(path, allow_pickle=False) as d:
-            label = f"{path.parent.parent.name} rep {int(d['rep'])}, gen {int(d['generation'])}: fitness {float(d['fitness']):.2f}"
+            label = (f"{'' if task == DEFAULT_TASK else task + ' '}{path.parent.parent.name} rep {int(d['rep'])}, "
+                     f"gen {int(d['generation'])}: fitness {float(d['fitness']):.2f}")
         draw_strip(ax, gait, interval)
         ax.set_title(label, fontsize=9)
     fig.suptitle(f"Fig. 4: the {len(champions)} fittest co-optimised champions, frames every {interval} steps")
@@ -138,8 +157,8 @@ def _frame_axes(ax, gait: Gait, picks) -> None:
     pts = gait.polygons[picks].reshape(-1, 2)
     pad = 2 * VOXEL_SIZE
     ax.set_xlim(min(pts[:, 0].min(), 0) - pad, pts[:, 0].max() + pad)
-    ax.set_ylim(0, max(pts[:, 1].max(), 6 * VOXEL_SIZE) + pad)
-    ax.axhspan(0, VOXEL_SIZE, color="0.85", zorder=0)  # the terrain row
+    ax.set_ylim(min(pts[:, 1].min() - pad, 0), max(pts[:, 1].max(), 6 * VOXEL_SIZE) + pad)
+    ax.add_collection(PolyCollection(gait.terrain, facecolors="0.8", edgecolors="0.7", linewidths=0.3, zorder=0))
     ax.set_aspect("equal")
     ax.set_xlabel("x (sim units; voxel = 0.1)")
     ax.set_yticks([])
