@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from voxtai.errors import VoxtaiError
 from voxtai.mesh import VOXEL_SIZE, build_mesh
@@ -34,7 +35,6 @@ def test_start_placement_is_evogyms(path):
 
 
 def test_terrain_arrays_index_surface_voxels():
-    import torch
     arrays = terrain_arrays(load_world("UpStepper-v0"), torch.device("cpu"), torch.float64)
     grid = arrays.grid.numpy()
     hit = grid[grid >= 0]

@@ -44,11 +44,12 @@ def replay(
     out: Path = typer.Option(..., "--out", help="directory for <case name>.npz trajectories"),
     precision: str = PrecisionOpt,
     arch: str = ArchOpt,
+    task: Optional[str] = typer.Option(None, "--task", help="task of cases without a 'task' field (default Walker-v0)"),
 ):
-    """Replay recorded actions (all cases in one batch) and compare with EvoGym's recordings."""
+    """Replay recorded actions (one batch per task) and compare with EvoGym's recordings."""
     from voxtai.replay import load_case, parity, replay as run_replay, save_trajectory
 
-    loaded = [load_case(c) for c in cases]
+    loaded = [load_case(c, task) for c in cases]
     names = [c.name for c in loaded]
     if len(set(names)) != len(names):
         raise VoxtaiError("two cases share a file name; their outputs would overwrite each other")
@@ -95,14 +96,12 @@ def tasks(
             for case, traj in zip(cases, run_replay(cases)):
                 p = parity(case, traj)
                 passed.setdefault(case.task, []).append((p.short_ok, p.long_ok))
-    widths = {"vel": 2, "ort": 1, "rel": 0}
     table = Table(title="voxtai tasks (EvoGym 2.0.0)")
     for col in ("task", "steps", "observation", "size", "parity short / long"):
         table.add_column(col)
     for name, task in TASKS.items():
         world = load_world(name)
-        sight = 2 * (world.sight_dist or 0) + 1
-        fixed = sum(widths.get(t, sight) for t in task.terms)
+        fixed = sum(task.term_widths(0, world.sight_dist).values())
         verdict = "-"
         if name in passed:
             v = passed[name]

@@ -1,4 +1,5 @@
-"""Substep kernels: EvoGym's Walker-v0 physics for a whole batch of robots (physics spec §3-§5).
+"""Substep kernels: EvoGym's physics for a whole batch of robots on one task's fixed terrain
+(physics spec §3-§5; Walker-v0's ground row as a fast path, any terrain through worlds.py).
 
 One Taichi thread advances one robot through all its env steps. The robot's point state and
 topology are loaded once per call into thread-local arrays (registers/stack, sized by the batch's

@@ -88,7 +88,8 @@ class Parity:
         return self.com_ok and self.length_ok and self.terminated == self.reference_terminated
 
 
-def load_case(path: str | Path) -> Case:
+def load_case(path: str | Path, task: str | None = None) -> Case:
+    """A case file; `task` applies when the file names none, and must agree when it does."""
     path = Path(path)
     if not path.exists():
         raise VoxtaiError(f"{path}: no such case file")
@@ -109,7 +110,10 @@ def load_case(path: str | Path) -> Case:
     if np.isnan(actions).any():
         raise VoxtaiError(f"{name}: actions contain NaN")
     reference = {k: v for k, v in arrays.items() if k not in ("body", "actions", "task")}
-    task = str(arrays["task"]) if "task" in arrays else "Walker-v0"
+    own = str(arrays["task"]) if "task" in arrays else None
+    if own is not None and task is not None and own != task:
+        raise VoxtaiError(f"{name}: the case was recorded on {own}, not {task}")
+    task = own or task or "Walker-v0"
     get_task(task)
     return Case(name, body, actions, reference, task)
 

@@ -10,7 +10,8 @@ DEFAULT_TASK = "Walker-v0"
 def sight_inputs(name: str) -> int:
     """How many terrain-sight values a task appends to the controllers' inputs (0 on Walker-v0)."""
     task = get_task(name)
-    return len(task.sight_terms) * (2 * (load_world(name).sight_dist or 0) + 1)
+    widths = task.term_widths(0, load_world(name).sight_dist)
+    return sum(widths[t] for t in task.sight_terms)
 
 
 __all__ = ["TASKS", "Task", "TaskRun", "Frame", "get_task", "sight_inputs", "DEFAULT_TASK"]

@@ -22,7 +22,6 @@ import torch
 from voxtai.mesh import VOXEL_SIZE
 
 H = VOXEL_SIZE
-ROBOT_TERMS = ("vel", "ort", "rel")
 SIGHT_TERMS = ("floor", "ceil")
 
 
@@ -36,6 +35,12 @@ class Task:
     @property
     def sight_terms(self) -> tuple[str, ...]:
         return tuple(t for t in self.terms if t in SIGHT_TERMS)
+
+    def term_widths(self, n_points: int, sight_dist: int | None) -> dict[str, int]:
+        """Entries of each observation term for a robot of n_points points."""
+        sight = 2 * (sight_dist or 0) + 1
+        widths = {"vel": 2, "ort": 1, "rel": 2 * n_points, "floor": sight, "ceil": sight}
+        return {t: widths[t] for t in self.terms}
 
 
 def _none(a):

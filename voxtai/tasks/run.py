@@ -144,8 +144,7 @@ class TaskRun:
     def _layout(self) -> None:
         sim, dev = self.sim, self.sim.pos.device
         n_p = sim.pos.shape[1]
-        widths = {"vel": 2, "ort": 1, "rel": 2 * n_p, "floor": 2 * self.sight_dist + 1,
-                  "ceil": 2 * self.sight_dist + 1}
+        widths = self.task.term_widths(n_p, self.sight_dist)
         start, offset = {}, 0
         for term in self.task.terms:
             start[term] = offset
