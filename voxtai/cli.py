@@ -444,8 +444,9 @@ def study(
     options = _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus)
     console.print(f"study {config}: {len(plan.runs)} evolution runs"
                   f"{', then transfer' if plan.transfer else ''}, figures and report -> {out}/")
-    made = run_study(plan, out, options, lambda tasks: _launch(tasks, options), console.print)
-    console.print(f"figures: {len(made['figures'])} files in {out}/figures/; report: {made['report']}")
+    for made in run_study(plan, out, options, lambda tasks: _launch(tasks, options), console.print):
+        console.print(f"figures: {len(made['figures'])} files in {Path(made['report']).parent}/figures/; "
+                      f"report: {made['report']}")
 
 
 @app.command()

@@ -74,12 +74,13 @@ def load_study(path: Path) -> StudyPlan:
     return StudyPlan(runs, transfer, controllers)
 
 
-def run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announce: Callable[[str], None]) -> dict:
+def run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable,
+              announce: Callable[[str], None]) -> list[dict]:
     """Every evolution run of the plan as tasks (launch_runs(tasks) runs them, with progress),
-    then the transfer study, the figures and the report."""
-    from voxtai.launch import (MANIFEST, launch, read_manifest, run_transfer_task, split, split_transfer,
-                               tasks_of, write_manifest)
-    from voxtai.transfer import merge_parts
+    then the transfer study, the figures and the report: one of each for the whole study, or,
+    when the study file names `tasks`, one per task in `<task>/` (results of different tasks are
+    not comparable). Returns what plot_results made, per group."""
+    from voxtai.launch import MANIFEST, read_manifest, split, tasks_of, write_manifest
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -101,22 +102,34 @@ def run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announ
         tasks += todo
     if tasks:
         launch_runs(tasks)
-    table = out / "transfer" / "transfer.csv"
-    if plan.transfer and not table.exists():
-        t = plan.transfer
-        coopt = [out / n for n, c in plan.runs if c.experiment == "coopt"]
-        fixed = [out / n for n, c in plan.runs if c.experiment == "fixed" and len(c.bodies) == 1]
+    groups: dict[str, list[tuple[str, RunConfig]]] = {}
+    for name, config in plan.runs:
+        groups.setdefault(name.rpartition("/")[0], []).append((name, config))
+    return [_finish(plan.transfer, runs, out, out / prefix, options, announce) for prefix, runs in groups.items()]
+
+
+def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path, where: Path, options,
+            announce: Callable[[str], None]) -> dict:
+    """The transfer study, the figures and the report of one group of runs, in `where`."""
+    from voxtai.launch import launch, run_transfer_task, split_transfer
+    from voxtai.transfer import merge_parts
+
+    table = where / "transfer" / "transfer.csv"
+    if transfer and not table.exists():
+        t = transfer
+        coopt = [out / n for n, c in runs if c.experiment == "coopt"]
+        fixed = [out / n for n, c in runs if c.experiment == "fixed" and len(c.bodies) == 1]
         parts = []
-        for runs, generations in ((coopt, t["generations"] or None), (fixed, None)):
-            group_dirs = [g for r in runs for g in _run_dirs(r)]
+        for group, generations in ((coopt, t["generations"] or None), (fixed, None)):
+            group_dirs = [g for r in group for g in _run_dirs(r)]
             if group_dirs:
                 jobs = split_transfer(group_dirs, generations, t["distances"], t["neighbours"], (0, 1), t["seed"],
-                                      out / "transfer" / ("coopt" if runs is coopt else "fixed"),
+                                      where / "transfer" / ("coopt" if group is coopt else "fixed"),
                                       options.reps_per_task)
                 announce(f"transfer: {len(jobs)} task(s) for {len(group_dirs)} run(s)")
                 parts += launch(jobs, options, fn=run_transfer_task)
         merge_parts([Path(p) for p in parts], table)
-    return plot_results([out], out / "figures", out)
+    return plot_results([where], where / "figures", where)
 
 
 def plot_results(paths: list[Path], figure_dir: Path, report_dir: Path) -> dict:
