@@ -471,8 +471,10 @@ def render(
     generation: Optional[int] = typer.Option(None, "--generation", help="saved generation (default: last)"),
     rep: int = typer.Option(0, "--rep", help="repetition of a run directory"),
     interval: int = typer.Option(50, "--interval", help="steps between frames of the strip"),
+    task: Optional[str] = typer.Option(None, "--task", help="default: a run directory's own task, else Walker-v0"),
 ):
     """Render a gait: a strip of frames like the paper's Fig. 4, or an animated GIF."""
+    from voxtai.config import load_config
     from voxtai.render import gait_animation, gait_strip, load_individual, record_gait
 
     if out.suffix not in (".png", ".gif"):
@@ -480,7 +482,10 @@ def render(
     if interval < 1:
         raise VoxtaiError("--interval must be at least 1")
     body, controller, genome = load_individual(source, generation, rep)
-    gait = record_gait(body, controller, genome)
+    if task is None:
+        run_config = Path(source) / "config.toml"
+        task = load_config(run_config).task if run_config.exists() else "Walker-v0"
+    gait = record_gait(body, controller, genome, task=task)
     out.parent.mkdir(parents=True, exist_ok=True)
     frames = gait_strip(gait, out, interval) if out.suffix == ".png" else gait_animation(gait, out)
     console.print(f"{out}: {frames} frames")

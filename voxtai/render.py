@@ -19,8 +19,7 @@ from matplotlib import animation  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 
 from voxtai.body import ACTUATORS, H_ACT, RIGID, SOFT, V_ACT  # noqa: E402
-from voxtai.controllers import Architecture  # noqa: E402
-from voxtai.episodes import EpisodeConfig, run_episodes  # noqa: E402
+from voxtai.episodes import EpisodeConfig, run_episodes, task_architecture  # noqa: E402
 from voxtai.errors import VoxtaiError  # noqa: E402
 from voxtai.mesh import VOXEL_SIZE  # noqa: E402
 from voxtai.sim import BatchSim  # noqa: E402
@@ -40,9 +39,10 @@ class Gait:
 
 
 def record_gait(body: np.ndarray, controller: str, genome: torch.Tensor, steps: int = 500,
-                precision: str = "f64") -> Gait:
-    """Run one episode and keep every voxel's corners at each control step (every 4 env steps)."""
-    sim = BatchSim([body], names=["rendered body"], precision=precision)
+                precision: str = "f64", task: str = "Walker-v0") -> Gait:
+    """Run one episode on `task` and keep every voxel's corners at each control step (every 4 env
+    steps). Only the robot is drawn, not the task's terrain."""
+    sim = BatchSim([body], names=["rendered body"], precision=precision, task=task)
     n_vox = sim.meshes[0].n_voxels
     frames, volumes, at = [], [], []
 
@@ -53,8 +53,9 @@ def record_gait(body: np.ndarray, controller: str, genome: torch.Tensor, steps: 
             at.append(int(s.steps[0]))
 
     keep(sim)  # the reset state, step 0
-    arch = Architecture(controller)
-    run_episodes(sim, arch, arch.check(genome)[:1], EpisodeConfig(controller, steps=steps, precision=precision), keep)
+    arch = task_architecture(controller, task)
+    config = EpisodeConfig(controller, steps=steps, precision=precision, task=task)
+    run_episodes(sim, arch, arch.check(genome)[:1], config, keep)
     return Gait(np.array(at), np.stack(frames), np.stack(volumes), sim.meshes[0].voxel_material.copy())
 
 
