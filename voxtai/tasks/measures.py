@@ -39,6 +39,8 @@ def exact_sqrt(s: torch.Tensor) -> torch.Tensor:
         return torch.abs((sq - s) + (((hi * hi - sq) + 2.0 * hi * lo) + lo * lo))
 
     r = torch.sqrt(s)
+    if s.dtype != torch.float64:  # the split constant below is float64's; float32 is not faithful anyway
+        return r
     down, up = torch.nextafter(r, torch.zeros_like(r)), torch.nextafter(r, torch.full_like(r, math.inf))
     m_r, m_down, m_up = miss(r), miss(down), miss(up)
     best = torch.where(m_down < m_r, down, r)
