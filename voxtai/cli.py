@@ -377,6 +377,8 @@ def transfer(
     seed: int = typer.Option(0, "--seed"),
     out: Path = typer.Option(Path("results/transfer"), "--out"),
     arch: Optional[str] = typer.Option(None, "--arch", help="default: each run's own"),
+    task: Optional[str] = typer.Option(None, "--task", help="check that every run is on this task "
+                                       "(each run is always evaluated on its own task)"),
     launcher: str = _LAUNCHER,
     reps_per_task: Optional[int] = typer.Option(None, "--reps-per-task", help="sources (run champions) per task"),
     ray_address: Optional[str] = _RAY_ADDRESS,
@@ -393,6 +395,13 @@ def transfer(
         raise VoxtaiError("--neighbours must be at least 1")
     if not set(shots) <= {0, 1} or not shots:
         raise VoxtaiError("--shots takes 0 and/or 1")
+    if task is not None:
+        from voxtai.config import load_config
+
+        for run in runs:
+            own = load_config(run / "config.toml").task if (run / "config.toml").exists() else None
+            if own is not None and own != task:
+                raise VoxtaiError(f"{run}: a run on {own}, not {task}")
     options = _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus)
     path = out / "transfer.csv"
     if options.distributed:  # slices of sources as tasks, each writing a part; merged in order
