@@ -59,7 +59,7 @@ class Frame:
 
     @cached_property
     def ort(self) -> torch.Tensor:
-        return measures.orientation(self.raw, self.run.start_centred, self.run.mask, self.run.count)
+        return measures.orientation(self.raw, self.run.start_pos, self.run.sim.topology.n_points)
 
     @cached_property
     def area(self) -> torch.Tensor:
@@ -96,7 +96,7 @@ class TaskRun:
         self.truncated = torch.zeros(b, dtype=torch.bool, device=dev)
         self.total_reward = torch.zeros(b, dtype=dt, device=dev)
         self.memory: dict[str, torch.Tensor] = {}
-        self.start_centred = measures.centred(sim.pos, self.mask, self.count)
+        self.start_pos = sim.pos.clone()
         self._last = Frame(self, sim.pos.clone())
         self._layout()
 
