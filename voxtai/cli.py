@@ -76,11 +76,12 @@ def replay(
     out: Path = typer.Option(..., "--out", help="directory for <case name>.npz trajectories"),
     precision: str = PrecisionOpt,
     arch: str = ArchOpt,
+    task: Optional[str] = typer.Option(None, "--task", help="task of cases without a 'task' field (default Walker-v0)"),
 ):
-    """Replay recorded actions (all cases in one batch) and compare with EvoGym's recordings."""
+    """Replay recorded actions (one batch per task) and compare with EvoGym's recordings."""
     from voxtai.sim.replay import load_case, parity, replay as run_replay, save_trajectory
 
-    loaded = [load_case(c) for c in cases]
+    loaded = [load_case(c, task) for c in cases]
     names = [c.name for c in loaded]
     if len(set(names)) != len(names):
         raise VoxtaiError("two cases share a file name; their outputs would overwrite each other")
@@ -127,14 +128,12 @@ def tasks(
             for case, traj in zip(cases, run_replay(cases)):
                 p = parity(case, traj)
                 passed.setdefault(case.task, []).append((p.short_ok, p.long_ok))
-    widths = {"vel": 2, "ort": 1, "rel": 0}
     table = Table(title="voxtai tasks (EvoGym 2.0.0)")
     for col in ("task", "steps", "observation", "size", "parity short / long"):
         table.add_column(col)
     for name, task in TASKS.items():
         world = load_world(name)
-        sight = 2 * (world.sight_dist or 0) + 1
-        fixed = sum(widths.get(t, sight) for t in task.terms)
+        fixed = sum(task.term_widths(0, world.sight_dist).values())
         verdict = "-"
         if name in passed:
             v = passed[name]
@@ -442,6 +441,8 @@ def transfer(
     seed: int = typer.Option(0, "--seed"),
     out: Path = typer.Option(Path("results/transfer"), "--out"),
     arch: Optional[str] = typer.Option(None, "--arch", help="default: each run's own"),
+    task: Optional[str] = typer.Option(None, "--task", help="check that every run is on this task "
+                                       "(each run is always evaluated on its own task)"),
     launcher: str = _LAUNCHER,
     reps_per_task: Optional[int] = typer.Option(None, "--reps-per-task", help="sources (run champions) per task"),
     ray_address: Optional[str] = _RAY_ADDRESS,
@@ -463,6 +464,13 @@ def transfer(
         raise VoxtaiError("--shots takes 0 and/or 1")
     if out.exists() and not out.is_dir():
         raise VoxtaiError(f"{out}: exists and is not a directory; choose another --out")
+    if task is not None:
+        from voxtai.evolve.config import load_config
+
+        for run in runs:
+            own = load_config(run / "config.toml").task if (run / "config.toml").exists() else None
+            if own is not None and own != task:
+                raise VoxtaiError(f"{run}: a run on {own}, not {task}")
     options = _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus)
     with DirectoryLock(out):
         rows, path = _transfer(runs, sorted(set(distance)), neighbours, shots, generation, seed, out, arch, options)
@@ -520,8 +528,9 @@ def study(
 
     plan = load_study(config)
     options = _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus)
-    made = run_study(plan, out, options, lambda tasks: _launch(tasks, options), console.print)
-    console.print(f"figures: {len(made['figures'])} files in {out}/figures/; report: {made['report']}")
+    for made in run_study(plan, out, options, lambda tasks: _launch(tasks, options), console.print):
+        console.print(f"figures: {len(made['figures'])} files in {Path(made['report']).parent}/figures/; "
+                      f"report: {made['report']}")
 
 
 @app.command()
@@ -560,6 +569,7 @@ def render(
     generation: Optional[int] = typer.Option(None, "--generation", help="saved generation (default: last)"),
     rep: int = typer.Option(0, "--rep", help="repetition of a run directory"),
     interval: int = typer.Option(50, "--interval", help="steps between frames of the strip"),
+    task: Optional[str] = typer.Option(None, "--task", help="default: a run directory's own task, else Walker-v0"),
 ):
     """Render a gait: a strip of frames like the paper's Fig. 4, or an animated GIF."""
     from voxtai.analysis.render import gait_animation, gait_strip, load_individual, record_gait, run_settings
@@ -569,7 +579,10 @@ def render(
     if interval < 1:
         raise VoxtaiError("--interval must be at least 1")
     body, controller, genome = load_individual(source, generation, rep)
-    gait = record_gait(body, controller, genome, **run_settings(source))
+    settings = run_settings(source)
+    if task is not None:
+        settings["task"] = task
+    gait = record_gait(body, controller, genome, **settings)
     out.parent.mkdir(parents=True, exist_ok=True)
     frames = gait_strip(gait, out, interval) if out.suffix == ".png" else gait_animation(gait, out)
     console.print(f"{out}: {frames} frames")

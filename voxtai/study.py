@@ -100,19 +100,20 @@ def _transfer_settings(section, path: Path, runs: list[tuple[str, RunConfig]]) -
     return t
 
 
-def run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announce: Callable[[str], None]) -> dict:
+def run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable,
+              announce: Callable[[str], None]) -> list[dict]:
     """Every evolution run of the plan as tasks (launch_runs(tasks) runs them, with progress),
-    then the transfer study, the figures and the report. One study process per directory."""
+    then the transfer study, the figures and the report: one of each for the whole study, or,
+    when the study file names `tasks`, one per task in `<task>/` (results of different tasks are
+    not comparable). One study process per directory. Returns what plot_results made, per group."""
     with DirectoryLock(Path(out)):
         announce(f"study: {len(plan.runs)} evolution runs{', then transfer' if plan.transfer else ''}, "
                  f"figures and report -> {out}/")
         return _run_study(plan, Path(out), options, launch_runs, announce)
 
 
-def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announce: Callable[[str], None]) -> dict:
-    from voxtai.experiments.launch import (MANIFEST, launch, read_manifest, run_transfer_task, split, split_transfer,
-                               tasks_of, write_manifest)
-    from voxtai.experiments.transfer import merge_parts
+def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announce: Callable[[str], None]) -> list[dict]:
+    from voxtai.experiments.launch import MANIFEST, read_manifest, split, tasks_of, write_manifest
 
     tasks = []
     for name, config in plan.runs:
@@ -132,22 +133,34 @@ def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, annou
         tasks += todo
     if tasks:
         launch_runs(tasks)
-    table = out / "transfer" / "transfer.csv"
-    if plan.transfer and not table.exists():
-        t = plan.transfer
-        coopt = [out / n for n, c in plan.runs if c.experiment == "coopt"]
-        fixed = [out / n for n, c in plan.runs if c.experiment == "fixed" and len(c.bodies) == 1]
+    groups: dict[str, list[tuple[str, RunConfig]]] = {}
+    for name, config in plan.runs:
+        groups.setdefault(name.rpartition("/")[0], []).append((name, config))
+    return [_finish(plan.transfer, runs, out, out / prefix, options, announce) for prefix, runs in groups.items()]
+
+
+def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path, where: Path, options,
+            announce: Callable[[str], None]) -> dict:
+    """The transfer study, the figures and the report of one group of runs, in `where`."""
+    from voxtai.experiments.launch import launch, run_transfer_task, split_transfer
+    from voxtai.experiments.transfer import merge_parts
+
+    table = where / "transfer" / "transfer.csv"
+    if transfer and not table.exists():
+        t = transfer
+        coopt = [out / n for n, c in runs if c.experiment == "coopt"]
+        fixed = [out / n for n, c in runs if c.experiment == "fixed" and len(c.bodies) == 1]
         parts = []
-        for runs, generations in ((coopt, t["generations"] or None), (fixed, None)):
-            group_dirs = [g for r in runs for g in _run_dirs(r)]
+        for group, generations in ((coopt, t["generations"] or None), (fixed, None)):
+            group_dirs = [g for r in group for g in _run_dirs(r)]
             if group_dirs:
                 jobs = split_transfer(group_dirs, generations, t["distances"], t["neighbours"], (0, 1), t["seed"],
-                                      out / "transfer" / ("coopt" if runs is coopt else "fixed"),
+                                      where / "transfer" / ("coopt" if group is coopt else "fixed"),
                                       options.reps_per_task)
                 announce(f"transfer: {len(jobs)} task(s) for {len(group_dirs)} run(s)")
                 parts += launch(jobs, options, fn=run_transfer_task)
         merge_parts([Path(p) for p in parts], table)
-    return plot_results([out], out / "figures", out)
+    return plot_results([where], where / "figures", where)
 
 
 def plot_results(paths: list[Path], figure_dir: Path, report_dir: Path) -> dict:

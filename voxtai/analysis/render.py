@@ -18,14 +18,14 @@ import torch  # noqa: E402
 from matplotlib import animation  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 
-from voxtai.sim.body import ACTUATORS, H_ACT, RIGID, SOFT, V_ACT, validate_body  # noqa: E402
-from voxtai.evolve.config import load_config  # noqa: E402
 from voxtai.control.controllers import Architecture  # noqa: E402
-from voxtai.sim.tasks import DEFAULT_TASK  # noqa: E402
-from voxtai.evolve.episodes import EpisodeConfig, run_episodes, task_architecture  # noqa: E402
 from voxtai.errors import VoxtaiError  # noqa: E402
+from voxtai.evolve.config import load_config  # noqa: E402
+from voxtai.evolve.episodes import EpisodeConfig, run_episodes, task_architecture  # noqa: E402
+from voxtai.sim.body import ACTUATORS, H_ACT, RIGID, SOFT, V_ACT, validate_body  # noqa: E402
 from voxtai.sim.mesh import VOXEL_SIZE  # noqa: E402
 from voxtai.sim.simulator import BatchSim  # noqa: E402
+from voxtai.sim.tasks import DEFAULT_TASK  # noqa: E402
 
 BASE_COLOURS = {RIGID: (0.0, 0.0, 0.0), SOFT: (0.6, 0.6, 0.6), H_ACT: (0.99, 0.55, 0.15), V_ACT: (0.2, 0.45, 0.9)}
 REST_VOLUME = VOXEL_SIZE * VOXEL_SIZE

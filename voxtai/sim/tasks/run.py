@@ -59,7 +59,7 @@ class Frame:
 
     @cached_property
     def ort(self) -> torch.Tensor:
-        return measures.orientation(self.raw, self.run.start_centred, self.run.mask, self.run.count)
+        return measures.orientation(self.raw, self.run.start_pos, self.run.sim.topology.n_points)
 
     @cached_property
     def area(self) -> torch.Tensor:
@@ -96,7 +96,7 @@ class TaskRun:
         self.truncated = torch.zeros(b, dtype=torch.bool, device=dev)
         self.total_reward = torch.zeros(b, dtype=dt, device=dev)
         self.memory: dict[str, torch.Tensor] = {}
-        self.start_centred = measures.centred(sim.pos, self.mask, self.count)
+        self.start_pos = sim.pos.clone()
         self._last = Frame(self, sim.pos.clone())
         self._layout()
 
@@ -144,8 +144,7 @@ class TaskRun:
     def _layout(self) -> None:
         sim, dev = self.sim, self.sim.pos.device
         n_p = sim.pos.shape[1]
-        widths = {"vel": 2, "ort": 1, "rel": 2 * n_p, "floor": 2 * self.sight_dist + 1,
-                  "ceil": 2 * self.sight_dist + 1}
+        widths = self.task.term_widths(n_p, self.sight_dist)
         start, offset = {}, 0
         for term in self.task.terms:
             start[term] = offset
