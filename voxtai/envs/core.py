@@ -1,7 +1,9 @@
 """Copies of one body on one task in one BatchSim: what the single and the vector env share.
 
-Input checks live here so that a bad body or bad actions end in one gymnasium-style error that
-names the problem, before anything reaches torch or the Taichi kernel.
+The task's episodes (reward, termination, truncation, observation: EvoGym 2.0.0's) are
+voxtai.sim.tasks' TaskRun; this module adds the gymnasium spaces and the input checks, so that a
+bad task, body or action ends in one gymnasium-style error that names the problem, before
+anything reaches torch or the Taichi kernel.
 """
 
 from __future__ import annotations
@@ -10,13 +12,14 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from voxtai.sim.body import load_body, validate_body
 from voxtai.errors import VoxtaiError
+from voxtai.sim.body import load_body, validate_body
 from voxtai.sim.simulator import BatchSim
-
-from voxtai.envs.tasks import OBS_BOUND, Task, get_task
+from voxtai.sim.tasks import TASKS, TaskRun
+from voxtai.sim.worlds import check_start, load_world
 
 ACTION_LOW, ACTION_HIGH = 0.6, 1.6  # EvoGym's action box; the simulator clips to it, as EvoGym does
+OBS_BOUND = 100.0  # EvoGym's Box(-100, 100) for every observation entry of every task
 
 
 class InvalidBody(VoxtaiError, gym.error.Error):
@@ -31,14 +34,28 @@ class ResetNeeded(VoxtaiError, gym.error.ResetNeeded):
     """A step of an episode that has already ended."""
 
 
-def check_body(body) -> np.ndarray:
-    """A body matrix, or a name (biped, worm, triped, block) or body string, as a valid int64 matrix."""
+def check_task(task: str) -> str:
+    if task not in TASKS:
+        raise gym.error.UnregisteredEnv(f"voxtai has no task {task!r}; known: {', '.join(TASKS)}")
+    return task
+
+
+def max_episode_steps(task: str) -> int:
+    """EvoGym's time limit of the task (the TimeLimit that gym.make adds)."""
+    return load_world(check_task(task)).max_episode_steps
+
+
+def check_body(body, task: str = "Walker-v0") -> np.ndarray:
+    """A body matrix, or a name (biped, worm, triped, block) or body string, as a valid int64
+    matrix that fits the task's start area (EvoGym refuses one that overlaps the terrain)."""
     if body is None:
         raise InvalidBody("no body given: pass body=<5x5 material matrix> (or a name such as 'biped')")
     try:
-        return load_body(body) if isinstance(body, str) else validate_body(body, "body")
+        matrix = load_body(body) if isinstance(body, str) else validate_body(body, "body")
+        check_start(load_world(check_task(task)), matrix, "body")
     except VoxtaiError as exc:
         raise InvalidBody(str(exc)) from None
+    return matrix
 
 
 def host(t: torch.Tensor) -> np.ndarray:
@@ -48,16 +65,22 @@ def host(t: torch.Tensor) -> np.ndarray:
 
 
 class TaskBatch:
-    def __init__(self, task: str, body, copies: int, arch: str = "cpu", precision: str = "f64"):
+    """`copies` of one body on `task`; `max_episode_steps` as TaskRun's (None: the task's)."""
+
+    def __init__(self, task: str, body, copies: int, arch: str = "cpu", precision: str = "f64",
+                 max_episode_steps: float | None = None):
         if not isinstance(copies, (int, np.integer)) or copies < 1:
             raise gym.error.Error(f"num_envs must be a positive integer, got {copies!r}")
-        self.task: Task = get_task(task)
-        self.body = check_body(body)
+        if max_episode_steps is not None and not max_episode_steps >= 1:
+            raise gym.error.Error(f"max_episode_steps must be positive, got {max_episode_steps!r}")
+        self.task = check_task(task)
+        self.body = check_body(body, self.task)
         self.copies = int(copies)
         self.sim = BatchSim([self.body] * self.copies, names=[f"env {i}" for i in range(self.copies)],
-                            arch=arch, precision=precision)
+                            arch=arch, precision=precision, task=self.task)
+        self.run = TaskRun(self.sim, self.task, max_episode_steps)
         self.n_actions = self.sim.max_actuators
-        n_obs = self.task.observation_size(self.sim.meshes[0].n_points)
+        n_obs = int(self.run.obs_size[0])  # EvoGym's size: every copy has the body's points
         self.action_space = gym.spaces.Box(ACTION_LOW, ACTION_HIGH, (self.n_actions,), np.float64)
         self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (n_obs,), np.float64)
 
@@ -83,14 +106,3 @@ class TaskBatch:
             where = "" if shape == (self.n_actions,) else f" of env(s) {envs[:8]}{' ...' if len(envs) > 8 else ''}"
             raise InvalidAction(f"NaN in the actions{where}; every action must be a number")
         return a.contiguous()
-
-    def step(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """One env step of every running copy; (reward, terminated) of each, copies of the state."""
-        self.sim.step(actions)
-        return self.sim.reward.clone(), self.sim.done.clone()
-
-    def reset(self, mask: torch.Tensor | None = None) -> None:
-        self.sim.reset(mask)
-
-    def observe(self) -> torch.Tensor:
-        return self.task.observation(self.sim)

@@ -1,13 +1,16 @@
-"""`gymnasium.make("voxtai/Walker-v0", body=...)`: one robot, EvoGym's spaces and semantics.
+"""`gymnasium.make("voxtai/<task>", body=...)`: one robot on any of the 18 tasks, EvoGym's spaces
+and semantics.
 
-Observation, reward and termination are EvoGym 2.0.0's for the task (goal or instability
-terminate; the time limit comes from gymnasium's TimeLimit wrapper that `make` adds with the
-task's max_episode_steps). One difference: after termination voxtai's simulator freezes the
-robot, so a further step without reset raises ResetNeeded instead of moving on.
+Observation, reward and termination are EvoGym 2.0.0's for the task (voxtai.sim.tasks: goals,
+falls, turning over, the instability penalty); the time limit comes from gymnasium's TimeLimit
+wrapper that `make` adds with the task's max_episode_steps, as EvoGym's registration does. One
+difference: after termination voxtai's simulator freezes the robot, so a further step without
+reset raises ResetNeeded instead of moving on.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -20,7 +23,7 @@ class VoxtaiEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, body=None, task: str = "Walker-v0", arch: str = "cpu", precision: str = "f64"):
-        self._batch = TaskBatch(task, body, 1, arch, precision)
+        self._batch = TaskBatch(task, body, 1, arch, precision, max_episode_steps=math.inf)
         self.action_space = self._batch.action_space
         self.observation_space = self._batch.observation_space
         self._ended = False
@@ -29,15 +32,20 @@ class VoxtaiEnv(gym.Env):
     def body(self) -> np.ndarray:
         return self._batch.body.copy()
 
+    @property
+    def task(self) -> str:
+        return self._batch.task
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)  # the simulation itself is deterministic, as EvoGym's
-        self._batch.reset()
+        self._batch.run.reset()
         self._ended = False
-        return host(self._batch.observe())[0], {}
+        return host(self._batch.run.observe())[0], {}
 
     def step(self, action):
         if self._ended:
-            raise ResetNeeded("the episode has terminated (goal or instability); call reset() before step()")
-        reward, terminated = self._batch.step(self._batch.actions(action, (self._batch.n_actions,)))
+            raise ResetNeeded("the episode has terminated (goal, fall, turning over or instability); "
+                              "call reset() before step()")
+        reward, terminated, _ = self._batch.run.step(self._batch.actions(action, (self._batch.n_actions,)))
         self._ended = bool(terminated[0])
-        return host(self._batch.observe())[0], float(reward[0]), self._ended, False, {}
+        return host(self._batch.run.observe())[0], float(reward[0]), self._ended, False, {}

@@ -8,7 +8,8 @@ there is no Python loop over environments. Autoreset follows gymnasium 1.x (`aut
                        infos["final_obs"] (masked by infos["_final_obs"]), as SyncVectorEnv does;
   DISABLED:            reset(options={"reset_mask": mask}) restarts chosen copies; stepping an
                        ended copy raises ResetNeeded.
-Truncation at max_episode_steps (the task's, 500 for Walker-v0) is counted here per copy.
+Truncation at max_episode_steps (the task's: 500 for Walker-v0) is TaskRun's per-copy count, and
+a restart is TaskRun.reset(mask), so the copies keep their own steps, flags and task memory.
 Arrays in and out are numpy, or torch tensors on the simulator's device with `as_torch=True`.
 """
 
@@ -37,24 +38,24 @@ class VoxtaiVectorEnv(VectorEnv):
         except ValueError:
             raise gym.error.Error(f"unknown autoreset_mode {autoreset_mode!r}; choose "
                                   f"{', '.join(m.value for m in AutoresetMode)}") from None
-        self._batch = TaskBatch(task, body, num_envs, arch, precision)
+        self._batch = TaskBatch(task, body, num_envs, arch, precision, max_episode_steps)
+        self._run = self._batch.run
         self.num_envs = self._batch.copies
-        self.max_episode_steps = int(max_episode_steps or self._batch.task.max_episode_steps)
-        if self.max_episode_steps < 1:
-            raise gym.error.Error(f"max_episode_steps must be positive, got {max_episode_steps!r}")
+        self.max_episode_steps = int(self._run.limit)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.single_action_space = self._batch.action_space
         self.single_observation_space = self._batch.observation_space
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.as_torch = as_torch
-        dev = self._batch.device
-        self._elapsed = torch.zeros(self.num_envs, dtype=torch.int64, device=dev)
-        self._ended = torch.zeros(self.num_envs, dtype=torch.bool, device=dev)
 
     @property
     def body(self) -> np.ndarray:
         return self._batch.body.copy()
+
+    @property
+    def task(self) -> str:
+        return self._batch.task
 
     def _out(self, t: torch.Tensor):
         return t.clone() if self.as_torch else host(t)
@@ -68,48 +69,34 @@ class VoxtaiVectorEnv(VectorEnv):
                 raise gym.error.Error(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},), "
                                       f"got {mask.dtype} {mask.shape}")
             mask = torch.from_numpy(mask).to(self._batch.device)
-            self._elapsed[mask] = 0
-            self._ended[mask] = False
-        else:
-            self._elapsed.zero_()
-            self._ended.zero_()
-        self._batch.reset(mask)
-        return self._out(self._batch.observe()), {}
+        self._run.reset(mask)
+        return self._out(self._run.observe()), {}
 
     def step(self, actions):
         a = self._batch.actions(actions, (self.num_envs, self._batch.n_actions))
-        mode = self.autoreset_mode
-        restart = self._ended if mode == AutoresetMode.NEXT_STEP else None
-        if mode == AutoresetMode.DISABLED and bool(self._ended.any()):
-            envs = torch.nonzero(self._ended).flatten().tolist()
+        mode, run = self.autoreset_mode, self._run
+        if mode == AutoresetMode.DISABLED and bool(run.ended.any()):
+            envs = torch.nonzero(run.ended).flatten().tolist()
             raise ResetNeeded(f"env(s) {envs[:8]} ended; reset them with reset(options={{'reset_mask': mask}}) "
                               "or use autoreset_mode NEXT_STEP or SAME_STEP")
-        if restart is not None:
-            self._batch.sim.halt(restart)  # these copies do not move; they restart below
-        reward, terminated = self._batch.step(a)
-        self._elapsed += 1
-        truncated = self._elapsed >= self.max_episode_steps
+        # Copies that ended last step are halted: TaskRun gives them reward 0 and no flags.
+        restart = run.ended.clone() if mode == AutoresetMode.NEXT_STEP else None
+        reward, terminated, truncated = run.step(a)
         infos: dict[str, Any] = {}
         if restart is not None and bool(restart.any()):
-            self._batch.reset(restart)
-            self._elapsed[restart] = 0
-            reward[restart] = 0.0
-            terminated &= ~restart
-            truncated &= ~restart
+            run.reset(restart)
         ended = terminated | truncated
         if mode == AutoresetMode.SAME_STEP and bool(ended.any()):
             infos = self._final_infos(ended)
-            self._batch.reset(ended)
-            self._elapsed[ended] = 0
-        self._ended = ended
-        obs = self._batch.observe()
+            run.reset(ended)
+        obs = run.observe()
         return self._out(obs), self._out(reward), self._out(terminated), self._out(truncated), infos
 
     def _final_infos(self, ended: torch.Tensor) -> dict[str, Any]:
         """SyncVectorEnv's layout: an object array of the ended copies' last observations."""
         mask = host(ended)
         final = np.full(self.num_envs, None, dtype=object)
-        last = self._out(self._batch.observe()[ended])
+        last = self._out(self._run.observe()[ended])
         final[np.flatnonzero(mask)] = list(last)
         return {"final_obs": final, "_final_obs": mask, "final_info": {}, "_final_info": mask.copy()}
 

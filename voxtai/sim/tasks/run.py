@@ -75,7 +75,9 @@ class Frame:
 
 
 class TaskRun:
-    def __init__(self, sim: BatchSim, task: Task | str):
+    def __init__(self, sim: BatchSim, task: Task | str, max_episode_steps: float | None = None):
+        """`max_episode_steps`: the truncation step, the task's when None; math.inf never truncates,
+        for a caller whose own time limit does it (gymnasium's TimeLimit)."""
         self.sim = sim
         self.task = get_task(task) if isinstance(task, str) else task
         if sim.world.task != self.task.name:
@@ -84,7 +86,7 @@ class TaskRun:
         n_p = sim.pos.shape[1]
         self.count = sim.topology.n_points.to(dt)
         self.mask = torch.arange(n_p, device=dev)[None, :] < sim.topology.n_points[:, None]
-        self.limit = sim.world.max_episode_steps
+        self.limit = sim.world.max_episode_steps if max_episode_steps is None else max_episode_steps
         self.sight_dist = sim.world.sight_dist or 0
         self.sight_voxels = None
         if self.task.sight_terms:  # EvoGym reads the terrain back in voxel units: its own values
@@ -129,6 +131,23 @@ class TaskRun:
         sim.halt(term | trunc)
         self._last = after
         return reward, term, trunc
+
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        """EvoGym's reset of the robots in the (B,) bool `mask`, all when None (a vector env's
+        autoreset): their simulator rows, step count, flags, total reward and task memory (which
+        the judges start at zero), and the last frame that observe() reads. The orientation's start
+        offsets stay: a robot restarts at its rest positions, the ones they were measured at."""
+        self.sim.reset(mask)
+        if mask is None:
+            for t in (self.steps, self.terminated, self.truncated, self.total_reward):
+                t.zero_()
+            self.memory.clear()
+            self._last = Frame(self, self.sim.pos.clone())
+            return
+        m = mask.to(device=self.steps.device, dtype=torch.bool)
+        for t in (self.steps, self.terminated, self.truncated, self.total_reward, *self.memory.values()):
+            t[m] = 0
+        self._last = Frame(self, torch.where(m[:, None, None], self.sim.pos, self._last.raw))
 
     def sight(self) -> torch.Tensor:
         """(B, sight inputs) the task's terrain-sight terms (floor, ceil) now: what the paper's
