@@ -15,7 +15,13 @@ from voxtai.sim.replay import load_case, short_horizon
 
 DATA = Path(__file__).parent / "data"
 TASK_CASES = sorted((DATA / "tasks").glob("walker_v0_*.npz"))
+ALL_TASK_CASES = sorted((DATA / "tasks").glob("*.npz"))  # two EvoGym recordings per task
 TRIPED_SINE = DATA / "walker_triped_sine.npz"  # EvoGym goes unstable at step 264 (-3, terminated)
+HORIZON_CAP = 100  # steps compared per task reference, to keep the 36 of them to seconds
+# References compared over their whole short horizon, which is their whole episode: the endings
+# by TimeLimit truncation (400 steps), by reaching the goal (345) and by falling off (290).
+WHOLE_EPISODES = {"climber_v0_biped_sine", "downstepper_v0_biped_sine", "platformjumper_v0_biped_sine"}
+STARTS = (0, 3, 7)  # vector steps at which the copies start the recorded episode
 
 
 def drive(env, actions):
@@ -69,6 +75,54 @@ def test_single_env_instability_ends_like_evogym_and_needs_reset():
     with pytest.raises(ve.ResetNeeded, match="call reset"):
         env.step(case.actions[0])
     assert np.array_equal(env.reset()[0], obs[0])
+
+
+def drive_staggered(vec, actions, starts, steps):
+    """obs (steps+1, n, d), rewards, terminated, truncated (steps, n) of a NEXT_STEP vector env
+    whose copy k is restarted by reset_mask at step starts[k]; every copy plays `actions` from its
+    own start (before it, from step 0, so the restarted copies have moved, flipped, ...)."""
+    obs, _ = vec.reset(seed=0)
+    out = [obs], [], [], []
+    for t in range(steps):
+        mask = np.array([s == t for s in starts])
+        if t > 0 and mask.any():
+            out[0][-1], _ = vec.reset(options={"reset_mask": mask})
+        a = np.stack([actions[min(t - s if t >= s else t, len(actions) - 1)] for s in starts])
+        for seq, x in zip(out, vec.step(a)[:4]):
+            seq.append(x)
+    return [np.array(x) for x in out]
+
+
+@pytest.mark.filterwarnings("ignore:.*is out of date")  # gymnasium on EvoGym's -v0 ids with a -v1/-v2
+@pytest.mark.parametrize("path", ALL_TASK_CASES, ids=lambda p: p.stem)
+def test_single_and_vector_env_follow_evogym_on_every_task(path):
+    """The recorded actions through gym.make and through make_vec with staggered per-copy resets:
+    EvoGym's observation size, every obs entry within 1e-6 and rewards within 1e-9 of EvoGym's
+    before half the chaos onset, the same flags at every step (so the same ending where the
+    episode ends within the compared steps), and copies equal to the single env bit for bit."""
+    case = load_case(path)
+    ref = case.reference
+    env = gym.make(f"voxtai/{case.task}", body=case.body)
+    assert env.observation_space.shape == ref["obs"].shape[1:]
+    assert env.action_space == gym.spaces.Box(0.6, 1.6, case.actions.shape[1:], np.float64)
+    h = short_horizon(ref)
+    if path.stem not in WHOLE_EPISODES:
+        h = min(h, HORIZON_CAP)
+    obs, rewards, terminated, truncated = drive(env, case.actions[:h])
+    assert len(rewards) == h  # short_horizon never passes EvoGym's episode end
+    assert np.abs(obs - ref["obs"][: h + 1]).max() <= 1e-6
+    np.testing.assert_allclose(rewards, ref["reward"][:h], rtol=0, atol=1e-9)
+    assert np.array_equal(terminated, ref["terminated"][:h]) and np.array_equal(truncated, ref["truncated"][:h])
+
+    vec = ve.make_vec(case.task, case.body, len(STARTS))
+    v_obs, v_rew, v_term, v_trunc = drive_staggered(vec, case.actions, STARTS, max(STARTS) + h + 1)
+    for k, s in enumerate(STARTS):
+        assert np.array_equal(v_obs[s: s + h + 1, k], obs), k
+        assert np.array_equal(v_rew[s: s + h, k], rewards) and np.array_equal(v_term[s: s + h, k], terminated)
+        assert np.array_equal(v_trunc[s: s + h, k], truncated)
+    if terminated[-1] or truncated[-1]:  # the next step restarts the copy (NEXT_STEP)
+        s = STARTS[0] + h
+        assert np.array_equal(v_obs[s + 1, 0], obs[0]) and v_rew[s, 0] == 0 and not v_term[s, 0] | v_trunc[s, 0]
 
 
 def _schedule(case, n, t):
