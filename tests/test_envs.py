@@ -46,6 +46,16 @@ def test_gymnasium_and_sb3_checkers_pass_on_the_single_env():
     sb3_checker.check_env(ve.VoxtaiEnv("worm"), warn=False)
 
 
+@pytest.mark.filterwarnings("ignore:.*symmetric and normalized space", "ignore:.*is out of date")
+@pytest.mark.parametrize("task", ["UpStepper-v0", "Climber-v0", "Balancer-v0"])
+def test_gymnasium_checker_passes_on_other_tasks(task):
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(f"voxtai/{task}", body="biped")
+    assert env.spec.max_episode_steps == {"UpStepper-v0": 600, "Climber-v0": 400, "Balancer-v0": 600}[task]
+    check_env(env.unwrapped, skip_render_check=True)
+
+
 @pytest.mark.parametrize("path", TASK_CASES, ids=lambda p: p.stem)
 def test_single_env_reproduces_evogym_observations_and_rewards(path):
     assert len(TASK_CASES) == 2
@@ -230,6 +240,7 @@ def test_bad_bodies_get_one_clear_gymnasium_error(body, message):
         assert isinstance(info.value, gym.error.Error)
 
 
+@pytest.mark.filterwarnings("ignore:.*is out of date")
 def test_bad_actions_get_one_clear_gymnasium_error():
     env = gym.make("voxtai/Walker-v0", body="worm")
     env.reset()
@@ -248,8 +259,12 @@ def test_bad_actions_get_one_clear_gymnasium_error():
         with pytest.raises(ve.InvalidAction, match=message) as info:
             call(action)
         assert isinstance(info.value, gym.error.InvalidAction)
-    with pytest.raises(gym.error.UnregisteredEnv, match="no task"):
+    with pytest.raises(gym.error.UnregisteredEnv, match="no task 'Swimmer-v9'; known: Walker-v0, UpStepper-v0"):
         ve.make_vec("Swimmer-v9", "worm", 1)
+    with pytest.raises(gym.error.UnregisteredEnv, match="HeightMaximizer-v0"):
+        ve.VoxtaiEnv("worm", task="Swimmer-v9")
+    with pytest.raises(ve.InvalidBody, match="does not fit Climber-v0's start area"):
+        gym.make("voxtai/Climber-v0", body=np.full((1, 7), 3))
 
 
 def test_es_evaluate_scores_a_population_in_one_batch():
@@ -263,6 +278,26 @@ def test_es_evaluate_scores_a_population_in_one_batch():
     assert np.array_equal(joint, np.minimum(together, worm))
     with pytest.raises(ve.InvalidBody):
         ve.evaluate(genomes, [[3, 0, 3]], "modular", steps=4)
+
+
+def test_es_evaluate_on_a_task_is_the_pipelines_task_episode():
+    """UpStepper-v0: the controllers see the floor ahead (11 more inputs), episodes are the task's
+    600 steps scored by the summed reward, as the pipeline's episodes.evaluate on that task."""
+    from voxtai.evolve.episodes import EpisodeConfig, Individual, evaluate
+    from voxtai.sim.body import named_body
+
+    assert ve.genome_size("modular", "UpStepper-v0") > ve.genome_size("modular")
+    genomes = ve.initial_genomes("modular", 2, seed=1, task="UpStepper-v0")
+    assert genomes.shape == (2, ve.genome_size("modular", "UpStepper-v0"))
+    f = ve.evaluate(genomes, "biped", "modular", "UpStepper-v0")
+    pipeline = evaluate([Individual([named_body("biped")], torch.as_tensor(g)) for g in genomes],
+                        EpisodeConfig(controller="modular", task="UpStepper-v0"))
+    assert np.array_equal(f, pipeline.fitness) and f[0] != f[1]
+    assert (pipeline.steps > 0).all() and (pipeline.steps <= 600).all()
+    with pytest.raises(gym.error.Error, match="apply to Walker-v0 only; UpStepper-v0 runs its own 600-step"):
+        ve.evaluate(genomes, "biped", "modular", "UpStepper-v0", steps=40)
+    with pytest.raises(ve.InvalidBody, match="start area"):
+        ve.evaluate(genomes[:, :ve.genome_size("modular", "Climber-v0")], np.full((1, 7), 3), "modular", "Climber-v0")
 
 
 def test_cma_and_evotorch_ask_tell_drive_the_batched_evaluation():
