@@ -34,4 +34,4 @@ def register_envs() -> None:
 register_envs()
 
 __all__ = ["InvalidAction", "InvalidBody", "ResetNeeded", "VoxtaiEnv", "VoxtaiVectorEnv", "evaluate",
-           "genome_size", "initial_genomes", "make_vec", "register_envs"]
+           "genome_size", "initial_genomes", "make_vec", "max_episode_steps", "register_envs"]

@@ -26,7 +26,6 @@ class VoxtaiEnv(gym.Env):
         self._batch = TaskBatch(task, body, 1, arch, precision, max_episode_steps=math.inf)
         self.action_space = self._batch.action_space
         self.observation_space = self._batch.observation_space
-        self._ended = False
 
     @property
     def body(self) -> np.ndarray:
@@ -39,13 +38,12 @@ class VoxtaiEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)  # the simulation itself is deterministic, as EvoGym's
         self._batch.run.reset()
-        self._ended = False
         return host(self._batch.run.observe())[0], {}
 
     def step(self, action):
-        if self._ended:
+        run = self._batch.run
+        if bool(run.terminated[0]):  # its limit is TimeLimit's, so TaskRun never truncates here
             raise ResetNeeded("the episode has terminated (goal, fall, turning over or instability); "
                               "call reset() before step()")
-        reward, terminated, _ = self._batch.run.step(self._batch.actions(action, (self._batch.n_actions,)))
-        self._ended = bool(terminated[0])
-        return host(self._batch.run.observe())[0], float(reward[0]), self._ended, False, {}
+        reward, terminated, _ = run.step(self._batch.actions(action, (self._batch.n_actions,)))
+        return host(run.observe())[0], float(reward[0]), bool(terminated[0]), False, {}
