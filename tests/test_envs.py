@@ -141,12 +141,15 @@ def _schedule(case, n, t):
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
-def test_vector_env_equals_gymnasium_sync_vector_env(mode):
-    case = load_case(TRIPED_SINE)
+@pytest.mark.parametrize("task, path", [("Walker-v0", TRIPED_SINE),
+                                        ("Flipper-v0", DATA / "tasks" / "flipper_v0_biped_sine.npz")])
+def test_vector_env_equals_gymnasium_sync_vector_env(mode, task, path):
+    """Flipper-v0 counts turns in task memory, which a restart must clear per copy."""
+    case = load_case(path)
     n, limit, steps = 3, 11, 30  # several truncations and autoresets per copy
     sync = gym.vector.SyncVectorEnv(
-        [lambda: gym.make("voxtai/Walker-v0", body=case.body, max_episode_steps=limit)] * n, autoreset_mode=mode)
-    ours = ve.make_vec("Walker-v0", case.body, n, max_episode_steps=limit, autoreset_mode=mode)
+        [lambda: gym.make(f"voxtai/{task}", body=case.body, max_episode_steps=limit)] * n, autoreset_mode=mode)
+    ours = ve.make_vec(task, case.body, n, max_episode_steps=limit, autoreset_mode=mode)
     assert ours.metadata["autoreset_mode"] == mode
     assert np.array_equal(sync.reset(seed=0)[0], ours.reset(seed=0)[0])
     ended = 0
