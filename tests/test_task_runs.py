@@ -86,3 +86,25 @@ def test_hull_area_ignores_collinear_and_repeated_points():
     tri = [[0, 0], [3, 0], [0, 3], [1, 1], [0, 0]] + [[0, 0]] * 4  # padding rows are not read
     p = torch.tensor([square, tri], dtype=torch.float64)
     assert hull_area(p, torch.tensor([9, 5], dtype=torch.int32)).tolist() == [4.0, 4.5]
+
+
+def test_reset_mask_restarts_only_the_chosen_robots():
+    """A vector env's autoreset: the masked robot's steps, total reward, turn count (Flipper-v0's
+    memory) and observation are a fresh run's; the other robot goes on untouched."""
+    from pathlib import Path
+
+    from voxtai.sim.replay import load_case
+
+    case = load_case(Path(__file__).parent / "data" / "tasks" / "flipper_v0_biped_sine.npz")
+    sim = BatchSim([case.body] * 2, task="Flipper-v0")
+    run = TaskRun(sim, "Flipper-v0")
+    fresh = run.observe()
+    for t in range(5):  # EvoGym's biped turns back through the 0 / 2 pi wrap at step 3
+        run.step(torch.from_numpy(np.stack([case.actions[t]] * 2)))
+    assert run.memory["flips"].tolist() == [-1.0, -1.0]
+    before, total = run.observe(), run.total_reward.clone()
+    run.reset(torch.tensor([True, False]))
+    assert run.steps.tolist() == [0, 5] and run.memory["flips"].tolist() == [0.0, -1.0]
+    assert run.total_reward.tolist() == [0.0, float(total[1])]
+    after = run.observe()
+    assert torch.equal(after[0], fresh[0]) and torch.equal(after[1], before[1])
