@@ -15,7 +15,13 @@ from voxtai.sim.replay import load_case, short_horizon
 
 DATA = Path(__file__).parent / "data"
 TASK_CASES = sorted((DATA / "tasks").glob("walker_v0_*.npz"))
+ALL_TASK_CASES = sorted((DATA / "tasks").glob("*.npz"))  # two EvoGym recordings per task
 TRIPED_SINE = DATA / "walker_triped_sine.npz"  # EvoGym goes unstable at step 264 (-3, terminated)
+HORIZON_CAP = 100  # steps compared per task reference, to keep the 36 of them to seconds
+# References compared over their whole short horizon, which is their whole episode: the endings
+# by TimeLimit truncation (400 steps), by reaching the goal (345) and by falling off (290).
+WHOLE_EPISODES = {"climber_v0_biped_sine", "downstepper_v0_biped_sine", "platformjumper_v0_biped_sine"}
+STARTS = (0, 3, 7)  # vector steps at which the copies start the recorded episode
 
 
 def drive(env, actions):
@@ -38,6 +44,16 @@ def test_gymnasium_and_sb3_checkers_pass_on_the_single_env():
     check_env(gym.make("voxtai/Walker-v0", body="biped").unwrapped, skip_render_check=True)
     sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
     sb3_checker.check_env(ve.VoxtaiEnv("worm"), warn=False)
+
+
+@pytest.mark.filterwarnings("ignore:.*symmetric and normalized space", "ignore:.*is out of date")
+@pytest.mark.parametrize("task", ["UpStepper-v0", "Climber-v0", "Balancer-v0"])
+def test_gymnasium_checker_passes_on_other_tasks(task):
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(f"voxtai/{task}", body="biped")
+    assert env.spec.max_episode_steps == {"UpStepper-v0": 600, "Climber-v0": 400, "Balancer-v0": 600}[task]
+    check_env(env.unwrapped, skip_render_check=True)
 
 
 @pytest.mark.parametrize("path", TASK_CASES, ids=lambda p: p.stem)
@@ -71,18 +87,69 @@ def test_single_env_instability_ends_like_evogym_and_needs_reset():
     assert np.array_equal(env.reset()[0], obs[0])
 
 
+def drive_staggered(vec, actions, starts, steps):
+    """obs (steps+1, n, d), rewards, terminated, truncated (steps, n) of a NEXT_STEP vector env
+    whose copy k is restarted by reset_mask at step starts[k]; every copy plays `actions` from its
+    own start (before it, from step 0, so the restarted copies have moved, flipped, ...)."""
+    obs, _ = vec.reset(seed=0)
+    out = [obs], [], [], []
+    for t in range(steps):
+        mask = np.array([s == t for s in starts])
+        if t > 0 and mask.any():
+            out[0][-1], _ = vec.reset(options={"reset_mask": mask})
+        a = np.stack([actions[min(t - s if t >= s else t, len(actions) - 1)] for s in starts])
+        for seq, x in zip(out, vec.step(a)[:4]):
+            seq.append(x)
+    return [np.array(x) for x in out]
+
+
+@pytest.mark.filterwarnings("ignore:.*is out of date")  # gymnasium on EvoGym's -v0 ids with a -v1/-v2
+@pytest.mark.parametrize("path", ALL_TASK_CASES, ids=lambda p: p.stem)
+def test_single_and_vector_env_follow_evogym_on_every_task(path):
+    """The recorded actions through gym.make and through make_vec with staggered per-copy resets:
+    EvoGym's observation size, every obs entry within 1e-6 and rewards within 1e-9 of EvoGym's
+    before half the chaos onset, the same flags at every step (so the same ending where the
+    episode ends within the compared steps), and copies equal to the single env bit for bit."""
+    case = load_case(path)
+    ref = case.reference
+    env = gym.make(f"voxtai/{case.task}", body=case.body)
+    assert env.observation_space.shape == ref["obs"].shape[1:]
+    assert env.action_space == gym.spaces.Box(0.6, 1.6, case.actions.shape[1:], np.float64)
+    h = short_horizon(ref)
+    if path.stem not in WHOLE_EPISODES:
+        h = min(h, HORIZON_CAP)
+    obs, rewards, terminated, truncated = drive(env, case.actions[:h])
+    assert len(rewards) == h  # short_horizon never passes EvoGym's episode end
+    assert np.abs(obs - ref["obs"][: h + 1]).max() <= 1e-6
+    np.testing.assert_allclose(rewards, ref["reward"][:h], rtol=0, atol=1e-9)
+    assert np.array_equal(terminated, ref["terminated"][:h]) and np.array_equal(truncated, ref["truncated"][:h])
+
+    vec = ve.make_vec(case.task, case.body, len(STARTS))
+    v_obs, v_rew, v_term, v_trunc = drive_staggered(vec, case.actions, STARTS, max(STARTS) + h + 1)
+    for k, s in enumerate(STARTS):
+        assert np.array_equal(v_obs[s: s + h + 1, k], obs), k
+        assert np.array_equal(v_rew[s: s + h, k], rewards) and np.array_equal(v_term[s: s + h, k], terminated)
+        assert np.array_equal(v_trunc[s: s + h, k], truncated)
+    if terminated[-1] or truncated[-1]:  # the next step restarts the copy (NEXT_STEP)
+        s = STARTS[0] + h
+        assert np.array_equal(v_obs[s + 1, 0], obs[0]) and v_rew[s, 0] == 0 and not v_term[s, 0] | v_trunc[s, 0]
+
+
 def _schedule(case, n, t):
     """Copy k plays the case's actions from offset 7 k, so copies differ and end at different steps."""
     return np.stack([case.actions[(t + 7 * k) % len(case.actions)] for k in range(n)])
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
-def test_vector_env_equals_gymnasium_sync_vector_env(mode):
-    case = load_case(TRIPED_SINE)
+@pytest.mark.parametrize("task, path", [("Walker-v0", TRIPED_SINE),
+                                        ("Flipper-v0", DATA / "tasks" / "flipper_v0_biped_sine.npz")])
+def test_vector_env_equals_gymnasium_sync_vector_env(mode, task, path):
+    """Flipper-v0 counts turns in task memory, which a restart must clear per copy."""
+    case = load_case(path)
     n, limit, steps = 3, 11, 30  # several truncations and autoresets per copy
     sync = gym.vector.SyncVectorEnv(
-        [lambda: gym.make("voxtai/Walker-v0", body=case.body, max_episode_steps=limit)] * n, autoreset_mode=mode)
-    ours = ve.make_vec("Walker-v0", case.body, n, max_episode_steps=limit, autoreset_mode=mode)
+        [lambda: gym.make(f"voxtai/{task}", body=case.body, max_episode_steps=limit)] * n, autoreset_mode=mode)
+    ours = ve.make_vec(task, case.body, n, max_episode_steps=limit, autoreset_mode=mode)
     assert ours.metadata["autoreset_mode"] == mode
     assert np.array_equal(sync.reset(seed=0)[0], ours.reset(seed=0)[0])
     ended = 0
@@ -176,6 +243,7 @@ def test_bad_bodies_get_one_clear_gymnasium_error(body, message):
         assert isinstance(info.value, gym.error.Error)
 
 
+@pytest.mark.filterwarnings("ignore:.*is out of date")
 def test_bad_actions_get_one_clear_gymnasium_error():
     env = gym.make("voxtai/Walker-v0", body="worm")
     env.reset()
@@ -194,8 +262,12 @@ def test_bad_actions_get_one_clear_gymnasium_error():
         with pytest.raises(ve.InvalidAction, match=message) as info:
             call(action)
         assert isinstance(info.value, gym.error.InvalidAction)
-    with pytest.raises(gym.error.UnregisteredEnv, match="no task"):
+    with pytest.raises(gym.error.UnregisteredEnv, match="no task 'Swimmer-v9'; known: Walker-v0, UpStepper-v0"):
         ve.make_vec("Swimmer-v9", "worm", 1)
+    with pytest.raises(gym.error.UnregisteredEnv, match="HeightMaximizer-v0"):
+        ve.VoxtaiEnv("worm", task="Swimmer-v9")
+    with pytest.raises(ve.InvalidBody, match="does not fit Climber-v0's start area"):
+        gym.make("voxtai/Climber-v0", body=np.full((1, 7), 3))
 
 
 def test_es_evaluate_scores_a_population_in_one_batch():
@@ -209,6 +281,26 @@ def test_es_evaluate_scores_a_population_in_one_batch():
     assert np.array_equal(joint, np.minimum(together, worm))
     with pytest.raises(ve.InvalidBody):
         ve.evaluate(genomes, [[3, 0, 3]], "modular", steps=4)
+
+
+def test_es_evaluate_on_a_task_is_the_pipelines_task_episode():
+    """UpStepper-v0: the controllers see the floor ahead (11 more inputs), episodes are the task's
+    600 steps scored by the summed reward, as the pipeline's episodes.evaluate on that task."""
+    from voxtai.evolve.episodes import EpisodeConfig, Individual, evaluate
+    from voxtai.sim.body import named_body
+
+    assert ve.genome_size("modular", "UpStepper-v0") > ve.genome_size("modular")
+    genomes = ve.initial_genomes("modular", 2, seed=1, task="UpStepper-v0")
+    assert genomes.shape == (2, ve.genome_size("modular", "UpStepper-v0"))
+    f = ve.evaluate(genomes, "biped", "modular", "UpStepper-v0")
+    pipeline = evaluate([Individual([named_body("biped")], torch.as_tensor(g)) for g in genomes],
+                        EpisodeConfig(controller="modular", task="UpStepper-v0"))
+    assert np.array_equal(f, pipeline.fitness) and f[0] != f[1]
+    assert (pipeline.steps > 0).all() and (pipeline.steps <= 600).all()
+    with pytest.raises(gym.error.Error, match="apply to Walker-v0 only; UpStepper-v0 runs its own 600-step"):
+        ve.evaluate(genomes, "biped", "modular", "UpStepper-v0", steps=40)
+    with pytest.raises(ve.InvalidBody, match="start area"):
+        ve.evaluate(genomes[:, :ve.genome_size("modular", "Climber-v0")], np.full((1, 7), 3), "modular", "Climber-v0")
 
 
 def test_cma_and_evotorch_ask_tell_drive_the_batched_evaluation():
