@@ -106,3 +106,17 @@ class TaskBatch:
             where = "" if shape == (self.n_actions,) else f" of env(s) {envs[:8]}{' ...' if len(envs) > 8 else ''}"
             raise InvalidAction(f"NaN in the actions{where}; every action must be a number")
         return a.contiguous()
+
+
+class OnTaskBatch:
+    """What the single and the vector env read off their TaskBatch."""
+
+    _batch: TaskBatch
+
+    @property
+    def body(self) -> np.ndarray:
+        return self._batch.body.copy()
+
+    @property
+    def task(self) -> str:
+        return self._batch.task

@@ -14,26 +14,17 @@ import math
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 
-from voxtai.envs.core import ResetNeeded, TaskBatch, host
+from voxtai.envs.core import OnTaskBatch, ResetNeeded, TaskBatch, host
 
 
-class VoxtaiEnv(gym.Env):
+class VoxtaiEnv(OnTaskBatch, gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, body=None, task: str = "Walker-v0", arch: str = "cpu", precision: str = "f64"):
         self._batch = TaskBatch(task, body, 1, arch, precision, max_episode_steps=math.inf)
         self.action_space = self._batch.action_space
         self.observation_space = self._batch.observation_space
-
-    @property
-    def body(self) -> np.ndarray:
-        return self._batch.body.copy()
-
-    @property
-    def task(self) -> str:
-        return self._batch.task
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)  # the simulation itself is deterministic, as EvoGym's

@@ -23,10 +23,10 @@ import torch
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from voxtai.envs.core import ResetNeeded, TaskBatch, host
+from voxtai.envs.core import OnTaskBatch, ResetNeeded, TaskBatch, host
 
 
-class VoxtaiVectorEnv(VectorEnv):
+class VoxtaiVectorEnv(OnTaskBatch, VectorEnv):
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, body=None, num_envs: int = 1, task: str = "Walker-v0", *,
@@ -48,14 +48,6 @@ class VoxtaiVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.as_torch = as_torch
-
-    @property
-    def body(self) -> np.ndarray:
-        return self._batch.body.copy()
-
-    @property
-    def task(self) -> str:
-        return self._batch.task
 
     def _out(self, t: torch.Tensor):
         return t.clone() if self.as_torch else host(t)
