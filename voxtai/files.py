@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from voxtai.errors import VoxtaiError
+
 
 def atomic_write(path: Path, data: bytes) -> None:
     path = Path(path)
@@ -28,3 +30,17 @@ def npz_bytes(**arrays) -> bytes:
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     return buf.getvalue()
+
+
+def require_input_file(path: Path, what: str, max_bytes: int, name: str | None = None) -> Path:
+    """`path` as an existing regular file of at most `max_bytes`, or a one-line error naming it
+    (`name`, default the path) and `what` it should be (e.g. "body file")."""
+    path, name = Path(path), name or str(path)
+    if not path.exists():
+        raise VoxtaiError(f"{name}: no such {what}")
+    if not path.is_file():
+        raise VoxtaiError(f"{name}: not a file (expected a {what})")
+    size = path.stat().st_size
+    if size > max_bytes:
+        raise VoxtaiError(f"{name}: {size:,} bytes is too large for a {what}")
+    return path

@@ -9,16 +9,13 @@ import torch
 
 from voxtai.control.controllers import Architecture
 from voxtai.errors import VoxtaiError
+from voxtai.files import require_input_file
 
 MAX_GENOME_FILE_BYTES = 64 << 20  # a paper genome is about 55 kB
 
 
 def load_genome(path: Path, arch: Architecture) -> torch.Tensor:
-    path = Path(path)
-    if not path.is_file():
-        raise VoxtaiError(f"{path}: no such genome file")
-    if path.stat().st_size > MAX_GENOME_FILE_BYTES:
-        raise VoxtaiError(f"{path}: {path.stat().st_size:,} bytes is too large for a genome file")
+    path = require_input_file(path, "genome file", MAX_GENOME_FILE_BYTES)
     try:
         if path.suffix == ".npz":
             with np.load(path, allow_pickle=False) as data:

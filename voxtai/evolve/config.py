@@ -14,6 +14,7 @@ from voxtai.sim.body import NAMED_BODIES, load_body
 from voxtai.control.controllers import KINDS
 from voxtai.evolve.episodes import FITNESS_KINDS
 from voxtai.errors import VoxtaiError
+from voxtai.files import require_input_file
 from voxtai.evolve.mutation import VARIANTS
 from voxtai.sim.simulator import MAX_BATCH
 from voxtai.sim.worlds import TASK_NAMES
@@ -153,13 +154,7 @@ MAX_TOML_BYTES = 1 << 20
 
 def read_toml(path: Path, what: str = "config") -> dict[str, Any]:
     """A TOML file as a dict, or a one-line error naming the file."""
-    path = Path(path)
-    if not path.exists():
-        raise VoxtaiError(f"{path}: no such {what} file")
-    if not path.is_file():
-        raise VoxtaiError(f"{path}: not a file (a {what} file is TOML text)")
-    if path.stat().st_size > MAX_TOML_BYTES:
-        raise VoxtaiError(f"{path}: {path.stat().st_size:,} bytes is too large for a {what} file")
+    path = require_input_file(path, f"{what} file", MAX_TOML_BYTES)
     try:
         return tomllib.loads(path.read_bytes().decode("utf-8"))
     except UnicodeDecodeError:

@@ -134,8 +134,9 @@ def load(path: Path, config: RunConfig) -> tuple[int, list[Repetition], dict[str
     if len(reps_meta) != n_reps:
         raise r.error(f"holds {len(reps_meta)} repetitions, the run has {n_reps}")
     logs = r.field(meta, "logs", dict)
-    for name, mark in logs.items():
-        r.field(mark, "size", int), r.field(mark, "tail_sha256", str)
+    for mark in logs.values():
+        r.field(mark, "size", int)
+        r.field(mark, "tail_sha256", str)
 
     arch = Architecture(config.controller)
     genome = r.array("genome", (n_reps, pop, arch.n_params), "f")

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from voxtai.errors import VoxtaiError
+from voxtai.files import require_input_file
 
 EMPTY, RIGID, SOFT, H_ACT, V_ACT = 0, 1, 2, 3, 4
 N_MATERIALS = 5
@@ -130,12 +131,7 @@ def load_body(spec: str) -> np.ndarray:
         return body_from_string(spec, spec if len(spec) <= 80 else "body string")
     path = Path(spec)
     if path.suffix in {".npy", ".npz", ".txt", ".csv", ".json"} or path.exists():
-        if not path.exists():
-            raise VoxtaiError(f"{spec}: no such body file")
-        if not path.is_file():
-            raise VoxtaiError(f"{spec}: not a file")
-        if path.stat().st_size > MAX_BODY_FILE_BYTES:
-            raise VoxtaiError(f"{spec}: {path.stat().st_size:,} bytes is too large for a body file")
+        require_input_file(path, "body file", MAX_BODY_FILE_BYTES, spec)
         try:
             if path.suffix == ".npy":
                 arr = np.load(path)
