@@ -90,8 +90,7 @@ class Parity:
 
 # The recorded fields a case may carry, by their number of dimensions (see tests/data/REFERENCE.md).
 REFERENCE_NDIM = {"pos": 3, "vel": 3, "obs": 2, "reward": 1, "done": 1, "terminated": 1, "truncated": 1,
-                  "ens_envelope": 1, "ens_final_com_x": 1,
-                  "ens_steps": 1}
+                  "ens_envelope": 1, "ens_final_com_x": 1, "ens_steps": 1}
 
 
 def load_case(path: str | Path, task: str | None = None) -> Case:
