@@ -14,6 +14,7 @@ from voxtai.evolve.config import RunConfig, to_toml
 from voxtai.control.controllers import Architecture
 from voxtai.analysis.render import frame_indices, gait_strip, record_gait
 from voxtai.analysis.results import find_runs, load_transfer
+from voxtai.analysis.claims import claims, write_claims
 from voxtai.analysis.stats import body_shares, convergence_generation, plateau_share, report
 
 MODULAR = np.array([9.0, 10.5, 11.0, 12.0, 10.0, 11.5])
@@ -119,6 +120,7 @@ def test_plot_writes_every_figure_as_png_and_pdf(results, tmp_path):
     text = (tmp_path / "report.md").read_text()
     assert "co-optimisation (4.1)" in text and "transfer (4.4)" in text
     assert (tmp_path / "report.csv").read_text().startswith("section,group,metric")
+    assert "modular champions fitter (mean)" in (tmp_path / "claims.md").read_text()
 
 
 def test_gait_strip_frame_count(tmp_path):
@@ -137,3 +139,29 @@ def test_plot_and_render_errors(tmp_path):
     assert result.exit_code == 1 and "saved genomes" in result.output
     result = CliRunner().invoke(app, ["render", str(tmp_path), "--out", str(tmp_path / "x.jpg")])
     assert result.exit_code == 1 and ".png" in result.output
+
+
+def test_claims_put_each_paper_claim_against_the_study(results, tmp_path):
+    runs, tables = find_runs([results])
+    rows = {(c.section, c.claim): c for c in claims(runs, [r for t in tables for r in load_transfer(t)])}
+    mean = rows["4.1 co-optimisation", "modular champions fitter (mean)"]
+    assert mean.p == pytest.approx(sps.ranksums(MODULAR, GLOBAL).pvalue) and mean.p < 0.05
+    assert (mean.verdict, mean.n) == ("holds", "6 vs 6")
+    # Both controllers' curves reach 80 % at the same generation: no difference, so not shown.
+    assert rows["4.1 co-optimisation", "modular converges earlier (80 % of final)"].verdict == "not shown"
+    # A 20-generation run cannot take the paper's 500-generation plateau check.
+    plateau = next(c for k, c in rows.items() if k[1].startswith("runs have converged"))
+    assert plateau.verdict == "not comparable"
+    # The worm's champions differ by 5 - 5 = the coopt difference, significant: the paper's
+    # "comparable" is contradicted, and there is no biped to compare.
+    assert rows["4.2 fixed bodies", "comparable on the worm"].verdict == "contradicted"
+    assert not any(k[1] == "global better on the biped" for k in rows)
+    # Synthetic transfer: -0.1 d (+ -0.3 for global) - 0.01 k; one-shot is half of zero-shot.
+    falls = rows["4.4 transfer", "relative change falls with distance"]
+    assert falls.verdict == "holds" and falls.n == "128"
+    assert rows["4.4 transfer", "modular never significantly worse, often better"].voxtai == \
+        "worse in 0, better in 8 of 8 comparisons"
+    assert rows["4.4 transfer", "one-shot still below half the original fitness"].verdict == "does not hold"
+    assert rows["4.3 joint training", "final fitness comparable"].verdict == "contradicted"
+    md, _ = write_claims(list(rows.values()), tmp_path)
+    assert md.read_text().count("\n| 4.") == sum(k[0].startswith("4.") for k in rows)

@@ -48,7 +48,7 @@ def test_tiny_study_end_to_end_then_nothing_to_redo(tiny_study):
     for stem in ("fig3_coopt", "fig6_fixed", "fig7_joint", "fig8_transfer_fixed", "fig9_transfer_coopt",
                  "fig10_mutations", "fig4_gaits"):
         assert (out / "figures" / f"{stem}.png").exists(), stem
-    assert (out / "report.md").exists() and (out / "report.csv").exists()
+    assert (out / "report.md").exists() and (out / "report.csv").exists() and (out / "claims.md").exists()
     again = CliRunner().invoke(app, ["study", "--config", str(config), "--out", str(out)])
     assert again.exit_code == 0 and again.output.count("finished earlier, skipped") == 6
 
@@ -73,5 +73,6 @@ def test_a_published_study_plots_to_the_same_report(tiny_study, tmp_path):
     replot = tmp_path / "replot"
     result = CliRunner().invoke(app, ["plot", str(published), "--out", str(replot)])
     assert result.exit_code == 0, result.output
-    assert (replot / "report.csv").read_text() == (out / "report.csv").read_text()
+    for name in ("report.csv", "claims.csv"):
+        assert (replot / name).read_text() == (out / name).read_text() == (published / name).read_text()
     assert (replot / "fig4_gaits.png").exists() and (replot / "fig9_transfer_coopt.png").exists()

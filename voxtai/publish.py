@@ -3,7 +3,8 @@ paper's supplement keeps of it.
 
 Kept per run: config.toml, fitness.csv, genealogy.csv compressed (genealogy.csv.gz, for Fig. 10)
 and the final champions' genomes (genomes/rep*_gen<last>.npz, for Fig. 4 and re-evaluation);
-of the study: transfer/transfer.csv, figures/, report.md and report.csv. Never checkpoints, logs of
+of the study: transfer/transfer.csv, figures/, report.md/.csv and claims.md/.csv. Never
+checkpoints, logs of
 unfinished runs, or intermediate genomes.
 """
 
@@ -16,7 +17,7 @@ from voxtai.errors import VoxtaiError
 from voxtai.files import atomic_write
 from voxtai.experiments.transfer import saved_generations
 
-STUDY_FILES = ("report.md", "report.csv", "transfer/transfer.csv")
+STUDY_FILES = ("report.md", "report.csv", "claims.md", "claims.csv", "transfer/transfer.csv")
 
 
 def publish(study: Path, out: Path) -> list[Path]:

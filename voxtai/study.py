@@ -165,6 +165,7 @@ def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path,
 
 def plot_results(paths: list[Path], figure_dir: Path, report_dir: Path) -> dict:
     """The figures and the statistics report from whichever runs and transfer tables `paths` hold."""
+    from voxtai.analysis.claims import claims, write_claims
     from voxtai.analysis.figures import all_figures
     from voxtai.analysis.render import champion_strips
     from voxtai.analysis.results import find_runs, load_transfer
@@ -176,7 +177,9 @@ def plot_results(paths: list[Path], figure_dir: Path, report_dir: Path) -> dict:
     modular_coopt = [r.path for r in runs if r.group == "coopt" and r.config.controller == "modular"]
     figures += champion_strips(modular_coopt, figure_dir)
     md, csv_path = write_report(report(runs, rows), report_dir)
-    return {"runs": runs, "tables": tables, "figures": figures, "report": md, "report_csv": csv_path}
+    claims_md, _ = write_claims(claims(runs, rows), report_dir)
+    return {"runs": runs, "tables": tables, "figures": figures, "report": md, "report_csv": csv_path,
+            "claims": claims_md}
 
 
 def _run_dirs(path: Path) -> list[Path]:
