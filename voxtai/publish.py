@@ -4,8 +4,7 @@ paper's supplement keeps of it.
 Kept per run: config.toml, fitness.csv, genealogy.csv compressed (genealogy.csv.gz, for Fig. 10)
 and the final champions' genomes (genomes/rep*_gen<last>.npz, for Fig. 4 and re-evaluation);
 of the study: transfer/transfer.csv, figures/, report.md/.csv and claims.md/.csv. Never
-checkpoints, logs of
-unfinished runs, or intermediate genomes.
+checkpoints, logs of unfinished runs, or intermediate genomes.
 """
 
 from __future__ import annotations
