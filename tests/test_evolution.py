@@ -104,6 +104,8 @@ def test_killed_run_resumes_bit_exactly(tmp_path):
     result = CliRunner().invoke(app, ["coopt", "--out", str(out), "--resume"])
     assert result.exit_code == 0, result.output
     _same_outputs(out, tmp_path / "whole")
+    progress = [line for line in result.output.splitlines() if "robot-steps/s" in line]
+    assert "s/gen" not in progress[0] and "s/gen" in progress[-1]  # no rate before a generation was timed
     again = CliRunner().invoke(app, ["coopt", "--out", str(out), "--resume"])
     assert again.exit_code == 0 and "already finished" in again.output
 

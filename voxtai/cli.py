@@ -349,9 +349,11 @@ def _evolve(run) -> None:
                 return
             last[0] = now
             t0, g0 = first["at"]
-            per_gen = (now - t0) / max(p["generation"] - g0, 1)
-            eta = f", about {(total - p['generation']) * per_gen / 60:.0f} min left" if p["generation"] > g0 else ""
-            console.print(f"{time.strftime('%H:%M:%S')} {name}: {info(p)}, {per_gen:.1f} s/gen{eta}", soft_wrap=True)
+            rate = ""  # nothing timed yet on the first line (a fresh start or a resume)
+            if p["generation"] > g0:
+                per_gen = (now - t0) / (p["generation"] - g0)
+                rate = f", {per_gen:.1f} s/gen, about {(total - p['generation']) * per_gen / 60:.0f} min left"
+            console.print(f"{time.strftime('%H:%M:%S')} {name}: {info(p)}{rate}", soft_wrap=True)
 
         run.run(log_line)
         return
