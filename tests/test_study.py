@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import pytest
 from typer.testing import CliRunner
 
@@ -76,3 +78,18 @@ def test_a_published_study_plots_to_the_same_report(tiny_study, tmp_path):
     for name in ("report.csv", "claims.csv"):
         assert (replot / name).read_text() == (out / name).read_text() == (published / name).read_text()
     assert (replot / "fig4_gaits.png").exists() and (replot / "fig9_transfer_coopt.png").exists()
+
+
+REPRO = Path(__file__).resolve().parent.parent / "results" / "repro"
+
+
+@pytest.mark.skipif(not (REPRO / "report.csv").exists(), reason="results/repro is committed once the study finishes")
+def test_the_committed_reproduction_study_replots_from_its_files_alone(tmp_path):
+    result = CliRunner().invoke(app, ["plot", str(REPRO), "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    for name in ("report.csv", "claims.csv"):
+        assert (tmp_path / name).read_text() == (REPRO / name).read_text(), name
+    committed = {p.name for p in (REPRO / "figures").glob("*.png")}
+    assert {"fig3_coopt.png", "fig4_gaits.png", "fig6_fixed.png", "fig8_transfer_fixed.png"} <= committed
+    assert committed <= {p.name for p in tmp_path.glob("*.png")}
+    assert not list(REPRO.rglob("checkpoint*")) and not list(REPRO.rglob("genealogy.csv"))
