@@ -101,7 +101,8 @@ def main() -> None:
     print(f"random policy {random_returns.mean():.3f} ± {random_returns.std():.3f} over {args.num_envs} episodes; "
           f"PPO after {model.num_timesteps} steps: sampled {sampled.mean():.3f} ± {sampled.std():.3f}, "
           f"deterministic {trained.mean():.3f}, "
-          f"last training mean {returns[-1] if len(returns) else float('nan'):.3f}; figure {args.out}")
+          f"{f'last training mean {returns[-1]:.3f}' if len(returns) else 'no training episode finished'}; "
+          f"figure {args.out}")
 
 
 if __name__ == "__main__":
