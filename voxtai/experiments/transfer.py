@@ -103,7 +103,18 @@ class Job:
     distance: int
     index: int
     body: np.ndarray
-    genomes: torch.Tensor  # (17, P): the transferred controller, then its 16 mutants
+    mutants: torch.Generator | None  # draws the one-shot mutants; shared by one (source, distance)
+
+    def genomes(self, src: Source) -> torch.Tensor:
+        """(17, P): the transferred controller, then its 16 mutants. Drawn only when the job's batch
+        is built, so memory holds one batch of genomes, not the whole study's (8,000 jobs of a
+        20-repetition study were 7 GB). The jobs sharing a generator are expanded in neighbour
+        order, as the batches walk them, so each draws what it drew when all were made up front."""
+        genome = src.genome.unsqueeze(0)
+        if self.mutants is None:
+            return genome
+        return torch.cat([genome, mutate_controllers(genome.expand(ONE_SHOT_CHILDREN, -1), self.mutants,
+                                                     src.config.controller_sigma)])
 
 
 def _relative(f: float, f_orig: float) -> float:
@@ -123,14 +134,9 @@ def transfer_study(sources: list[Source], distances: list[int], count: int = 20,
         for d in distances:
             seq = np.random.SeedSequence([seed, first_index + s, d])
             rng = np.random.default_rng(seq)
-            trng = torch.Generator().manual_seed(int(seq.generate_state(1)[0]))
+            trng = torch.Generator().manual_seed(int(seq.generate_state(1)[0])) if one_shot else None
             for k, nb in enumerate(neighbours(src.body, d, count, rng, src.config.body_mutation)):
-                genomes = src.genome.unsqueeze(0)
-                if one_shot:
-                    mutants = mutate_controllers(genomes.expand(ONE_SHOT_CHILDREN, -1), trng,
-                                                 src.config.controller_sigma)
-                    genomes = torch.cat([genomes, mutants])
-                jobs.append(Job(s, d, k, nb, genomes))
+                jobs.append(Job(s, d, k, nb, trng))
     # Group by the episode settings that must be shared inside one batch.
     def key(job: Job):
         c = sources[job.source].config
@@ -149,7 +155,7 @@ def transfer_study(sources: list[Source], distances: list[int], count: int = 20,
         for start in range(0, len(members), step):
             chunk = members[start:start + step]
             individuals = [Individual([jobs[j].body], g, f"neighbour {jobs[j].index}")
-                           for j in chunk for g in jobs[j].genomes]
+                           for j in chunk for g in jobs[j].genomes(sources[jobs[j].source])]
             result = evaluate(individuals, config)
             for n, j in enumerate(chunk):
                 scores[j] = result.fitness[n * per_job:(n + 1) * per_job]
