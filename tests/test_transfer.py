@@ -6,7 +6,9 @@ from voxtai.cli import app, expand_multi_value
 from voxtai.evolve.config import RunConfig
 from voxtai.evolve.mutation import mutate_body
 from voxtai.runs.runner import Run
-from voxtai.experiments.transfer import load_sources, neighbours, summary, transfer_study
+from voxtai.errors import VoxtaiError
+from voxtai.experiments import transfer
+from voxtai.experiments.transfer import load_sources, neighbours, summary, transfer_study, transfer_table, write_rows
 
 SMALL = dict(reps=2, generations=2, episode_steps=40, save_every=1, checkpoint_every=1)
 
@@ -66,6 +68,31 @@ def test_batch_size_does_not_change_results(runs):
     big = transfer_study(sources, [1], count=4, seed=2)
     small = transfer_study(sources, [1], count=4, seed=2, max_batch=17)
     assert big == small
+
+
+def test_a_killed_transfer_table_resumes_from_its_finished_slices(runs, tmp_path, monkeypatch):
+    sources = load_sources(runs / "coopt") + load_sources(runs / "fixed")
+    monkeypatch.setattr(transfer, "SLICE_SOURCES", 1)
+    whole = tmp_path / "whole.csv"
+    write_rows(whole, transfer_study(sources, [1], count=2, seed=4))
+    calls = []
+
+    def killed_in_third_slice(done, total):
+        calls.append(done)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+
+    table = tmp_path / "table.csv"
+    with pytest.raises(KeyboardInterrupt):
+        transfer_table(sources, [1], 2, (0, 1), 4, table, progress=killed_in_third_slice)
+    slices = tmp_path / "table.csv.slices"
+    assert sorted(p.name for p in slices.glob("sources*.csv")) == ["sources00000-00001.csv", "sources00001-00002.csv"]
+    with pytest.raises(VoxtaiError, match="other sources or settings"):
+        transfer_table(sources, [1], 2, (0, 1), 5, table)  # another seed must not reuse them
+    calls.clear()
+    transfer_table(sources, [1], 2, (0, 1), 4, table, progress=lambda done, total: calls.append(done))
+    assert calls == [3.0, 4.0]  # only the two unfinished slices ran
+    assert table.read_text() == whole.read_text() and not slices.exists()
 
 
 def test_cli_transfer_and_errors(runs, tmp_path):

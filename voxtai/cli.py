@@ -487,30 +487,29 @@ def transfer(
 
 def _transfer(runs, distance, neighbours, shots, generation, seed, out, arch, options):
     """The transfer rows, computed here with a progress bar or as launcher tasks; written to out/."""
-    from voxtai.experiments.transfer import load_sources, transfer_study, write_rows
+    from voxtai.analysis.results import load_transfer
+    from voxtai.experiments.transfer import load_sources, transfer_table
 
     path = out / "transfer.csv"
     if options.distributed:  # slices of sources as tasks, each writing a part; merged in order
         from voxtai.experiments.launch import launch, run_transfer_task, split_transfer
-        from voxtai.analysis.results import load_transfer
         from voxtai.experiments.transfer import merge_parts
 
         tasks = split_transfer(runs, generation, distance, neighbours, shots, seed, out, options.reps_per_task)
         with console.status(f"transfer: {len(tasks)} task(s) on {options.launcher}"):
             parts = launch(tasks, options, fn=run_transfer_task)
         merge_parts([Path(p) for p in parts], path)
-        rows = load_transfer(path)
-    else:
+    else:  # resumable: a rerun with the same arguments keeps the slices of sources already done
         sources = [s for run in runs for s in load_sources(run, generation)]
         with Progress(*Progress.get_default_columns(), console=console) as bar:
-            task = bar.add_task(f"transfer: {len(sources)} source(s) x {len(distance)} distance(s)", total=1)
+            task = bar.add_task(f"transfer: {len(sources)} source(s) x {len(distance)} distance(s)",
+                                total=len(sources))
 
             def report(done, total):
                 bar.update(task, completed=done, total=total)
 
-            rows = transfer_study(sources, distance, neighbours, tuple(shots), seed, arch=arch, progress=report)
-        write_rows(path, rows)
-    return rows, path
+            transfer_table(sources, distance, neighbours, tuple(shots), seed, path, arch=arch, progress=report)
+    return load_transfer(path), path
 
 
 @app.command()

@@ -239,16 +239,16 @@ class TransferTask:
 
 
 def run_transfer_task(task: TransferTask) -> str:
-    """Evaluate the slice (idempotent: an existing part file is kept)."""
-    from voxtai.experiments.transfer import load_sources, transfer_study, write_rows
+    """Evaluate the slice (idempotent: an existing part file is kept, and a killed task keeps the
+    slices of its part it finished)."""
+    from voxtai.experiments.transfer import load_sources, transfer_table
 
     out = Path(task.out)
     if out.exists():
         return task.out
     sources = [s for run in task.runs for s in load_sources(Path(run), task.generations)]
-    rows = transfer_study(sources[task.first:task.last], task.distances, task.neighbours, task.shots, task.seed,
-                          first_index=task.first)
-    write_rows(out, rows)
+    transfer_table(sources[task.first:task.last], task.distances, task.neighbours, task.shots, task.seed, out,
+                   first_index=task.first)
     return task.out
 
 

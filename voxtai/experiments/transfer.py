@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import csv
 import io
+import json
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -177,6 +179,42 @@ def transfer_study(sources: list[Source], distances: list[int], count: int = 20,
             "rel_one": _relative(f_one, src.fitness) if one_shot else float("nan"),
         })
     return rows
+
+
+SLICE_SOURCES = 8  # sources per resumable slice of a table: a killed study loses minutes, not the table
+
+
+def transfer_table(sources: list[Source], distances: list[int], count: int, shots, seed: int, path: Path,
+                   first_index: int = 0, arch: str | None = None,
+                   progress: Callable[[float, int], None] | None = None) -> None:
+    """transfer_study's rows of `sources` written to `path`, resumably. Every SLICE_SOURCES sources
+    go to their own file in `path`.slices/ as they finish, a rerun keeps the finished ones, and
+    `path` is their concatenation: rows do not depend on the slicing (each source draws from its
+    own index). `progress(sources done, sources)` as the slices' batches finish."""
+    path = Path(path)
+    if not sources:
+        write_rows(path, [])
+        return
+    slices = path.with_name(path.name + ".slices")
+    settings = json.dumps({"sources": [[str(x.run), x.rep, x.generation] for x in sources], "first": first_index,
+                           "distances": list(distances), "neighbours": count, "shots": list(shots), "seed": seed, "arch": arch})
+    marker = slices / "settings.json"
+    if marker.exists() and marker.read_text() != settings:
+        raise VoxtaiError(f"{slices}: slices of a transfer with other sources or settings; remove it or "
+                          f"write elsewhere")
+    atomic_write(marker, settings.encode())
+    parts = []
+    for a in range(0, len(sources), SLICE_SOURCES):
+        b = min(a + SLICE_SOURCES, len(sources))
+        part = slices / f"sources{first_index + a:05d}-{first_index + b:05d}.csv"
+        if not part.exists():
+            report = (lambda done, total, a=a, b=b: progress(a + (b - a) * done / total, len(sources))) \
+                if progress else None
+            write_rows(part, transfer_study(sources[a:b], distances, count, shots, seed, arch=arch,
+                                            progress=report, first_index=first_index + a))
+        parts.append(part)
+    merge_parts(parts, path)
+    shutil.rmtree(slices)
 
 
 def merge_parts(parts: list[Path], path: Path) -> None:
