@@ -37,6 +37,7 @@ def tiny_study(tmp_path_factory):
     out = root / "study"
     result = CliRunner().invoke(app, ["study", "--config", str(config), "--out", str(out)])
     assert result.exit_code == 0, result.output
+    (root / "study.log").write_text(result.output)
     return config, out
 
 
@@ -51,6 +52,8 @@ def test_tiny_study_end_to_end_then_nothing_to_redo(tiny_study):
                  "fig10_mutations", "fig4_gaits"):
         assert (out / "figures" / f"{stem}.png").exists(), stem
     assert (out / "report.md").exists() and (out / "report.csv").exists() and (out / "claims.md").exists()
+    log = (out.parent / "study.log").read_text()  # the transfer announces its slices of sources
+    assert "transfer (coopt): 8/8 sources" in log and "transfer (fixed): 4/4 sources" in log
     again = CliRunner().invoke(app, ["study", "--config", str(config), "--out", str(out)])
     assert again.exit_code == 0 and again.output.count("finished earlier, skipped") == 6
 

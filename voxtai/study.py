@@ -11,6 +11,7 @@ and skips finished ones, so an interrupted study resumes where it stopped.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -157,10 +158,31 @@ def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path,
                 jobs = split_transfer(group_dirs, generations, t["distances"], t["neighbours"], (0, 1), t["seed"],
                                       where / "transfer" / ("coopt" if group is coopt else "fixed"),
                                       options.reps_per_task)
-                announce(f"transfer: {len(jobs)} task(s) for {len(group_dirs)} run(s)")
-                parts += launch(jobs, options, fn=run_transfer_task)
+                name = "coopt" if group is coopt else "fixed"
+                announce(f"transfer ({name}): {len(jobs)} task(s) for {len(group_dirs)} run(s)")
+                report = slice_announcer(f"transfer ({name})", announce)
+                parts += launch(jobs, options, fn=run_transfer_task,
+                                run_local=lambda job: run_transfer_task(job, progress=report))
         merge_parts([Path(p) for p in parts], table)
     return plot_results([where], where / "figures", where)
+
+
+def slice_announcer(label: str, announce: Callable[[str], None]) -> Callable[[float, int], None]:
+    """A transfer progress callback that announces every finished slice of sources, with the time
+    left once one slice has been timed in this process (a long table is silent otherwise)."""
+    timed: list[tuple[float, float]] = []
+
+    def report(done: float, total: int) -> None:
+        if done != int(done):
+            return  # a batch inside a slice
+        timed.append((time.monotonic(), done))
+        left = ""
+        if len(timed) > 1:
+            (t0, d0), (t1, d1) = timed[0], timed[-1]
+            left = f", about {(total - done) * (t1 - t0) / (d1 - d0) / 60:.0f} min left"
+        announce(f"{time.strftime('%H:%M:%S')} {label}: {int(done)}/{total} sources{left}")
+
+    return report
 
 
 def plot_results(paths: list[Path], figure_dir: Path, report_dir: Path) -> dict:

@@ -238,7 +238,7 @@ class TransferTask:
     last: int
 
 
-def run_transfer_task(task: TransferTask) -> str:
+def run_transfer_task(task: TransferTask, progress: Callable[[float, int], None] | None = None) -> str:
     """Evaluate the slice (idempotent: an existing part file is kept, and a killed task keeps the
     slices of its part it finished)."""
     from voxtai.experiments.transfer import load_sources, transfer_table
@@ -248,7 +248,7 @@ def run_transfer_task(task: TransferTask) -> str:
         return task.out
     sources = [s for run in task.runs for s in load_sources(Path(run), task.generations)]
     transfer_table(sources[task.first:task.last], task.distances, task.neighbours, task.shots, task.seed, out,
-                   first_index=task.first)
+                   first_index=task.first, progress=progress)
     return task.out
 
 
