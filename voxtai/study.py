@@ -155,10 +155,9 @@ def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path,
         for group, generations in ((coopt, t["generations"] or None), (fixed, None)):
             group_dirs = [g for r in group for g in _run_dirs(r)]
             if group_dirs:
-                jobs = split_transfer(group_dirs, generations, t["distances"], t["neighbours"], (0, 1), t["seed"],
-                                      where / "transfer" / ("coopt" if group is coopt else "fixed"),
-                                      options.reps_per_task)
                 name = "coopt" if group is coopt else "fixed"
+                jobs = split_transfer(group_dirs, generations, t["distances"], t["neighbours"], (0, 1), t["seed"],
+                                      where / "transfer" / name, options.reps_per_task)
                 announce(f"transfer ({name}): {len(jobs)} task(s) for {len(group_dirs)} run(s)")
                 report = slice_announcer(f"transfer ({name})", announce)
                 parts += launch(jobs, options, fn=run_transfer_task,

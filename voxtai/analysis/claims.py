@@ -125,9 +125,10 @@ def _coopt_claims(runs: list[RunData]) -> list[Claim]:
                          f"{paper_m} vs {paper_g} (p < 0.05)", _pair(cm, cg), _n(cm, cg), p, verdict,
                          f"to each run's best {at}, the paper's to generation {PAPER_GENERATIONS}"))
     comparable = last >= 2 * PLATEAU_WINDOW
+    share_m, share_g = plateau_share(mod), plateau_share(glob)
     out.append(Claim(section, f"runs have converged (best gained <= {PLATEAU_GAIN} in the last {PLATEAU_WINDOW})",
-                     "> 90 % for both", f"{_num(plateau_share(mod))} vs {_num(plateau_share(glob))}", _n(fm, fg),
-                     verdict=_described(min(plateau_share(mod), plateau_share(glob)) > 0.9) if comparable
+                     "> 90 % for both", f"{_num(share_m)} vs {_num(share_g)}", _n(fm, fg),
+                     verdict=_described(min(share_m, share_g) > 0.9) if comparable
                      else "not comparable",
                      note="" if comparable else f"the window is {PLATEAU_WINDOW} generations and the run "
                      f"{last}: the check needs runs of at least {2 * PLATEAU_WINDOW}"))
@@ -230,7 +231,8 @@ def _transfer_claims(runs: list[RunData], transfer_rows: list[dict]) -> list[Cla
                      f"{above} of {pairs} groups", verdict=_count_verdict(above, pairs, tested=True),
                      note="groups: source x distance x controller"))
     out.append(Claim(section, "one-shot still below half the original fitness", "relative change < -0.5",
-                     f"{below_half} of {pairs} group means < -0.5", verdict=_count_verdict(below_half, pairs, tested=False)))
+                     f"{below_half} of {pairs} group means < -0.5",
+                     verdict=_count_verdict(below_half, pairs, tested=False)))
     return out
 
 

@@ -197,7 +197,8 @@ def transfer_table(sources: list[Source], distances: list[int], count: int, shot
         return
     slices = path.with_name(path.name + ".slices")
     settings = json.dumps({"sources": [[str(x.run), x.rep, x.generation] for x in sources], "first": first_index,
-                           "distances": list(distances), "neighbours": count, "shots": list(shots), "seed": seed, "arch": arch})
+                           "distances": list(distances), "neighbours": count, "shots": list(shots), "seed": seed,
+                           "arch": arch})
     marker = slices / "settings.json"
     if marker.exists() and marker.read_text() != settings:
         raise VoxtaiError(f"{slices}: slices of a transfer with other sources or settings; remove it or "
