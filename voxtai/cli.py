@@ -308,20 +308,65 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
 
 
 def _launch(tasks, options) -> None:
-    """Run evolution tasks: in this process with a detailed bar, or on Ray/SLURM with one bar per task."""
+    """Run evolution tasks: in this process with a detailed bar, or in worker processes or on
+    Ray/SLURM with one bar per task (without a terminal: a line per advancing task a minute)."""
     from voxtai.experiments.launch import generations_done, launch, open_task
 
-    if options.launcher == "local":
+    if options.in_process:
         launch(tasks, options, run_local=lambda t: _evolve(open_task(t)) or t.out)
         return
+    if not console.is_terminal:
+        launch(tasks, options, _task_log_lines(tasks))
+        return
     with Progress(*Progress.get_default_columns(), console=console) as bar:
-        ids = [bar.add_task(Path(t.out).name, total=t.config["generations"] + 1) for t in tasks]
+        ids = [bar.add_task(_task_name(t), total=t.config["generations"] + 1) for t in tasks]
 
         def monitor(ts):
             for i, t in zip(ids, ts):
                 bar.update(i, completed=generations_done(t))
 
         launch(tasks, options, monitor)
+
+
+def _task_name(task) -> str:
+    """A task's run directory as its study names it (coopt-modular, coopt-modular/reps000-009)."""
+    out = Path(task.out)
+    return f"{out.parent.name}/{out.name}" if out.name.startswith("reps") else out.name
+
+
+def _task_log_lines(tasks):
+    """A launcher monitor for a background log: every LOG_EVERY_S seconds a line per running task
+    (generation, seconds per generation since this process first saw it move), and one when it ends."""
+    from voxtai.experiments.launch import generations_done
+
+    first: dict[str, tuple[float, int]] = {}  # task -> (when, generations) first seen moving
+    ended: set[str] = set()
+    last = [time.monotonic()]
+
+    def monitor(ts):
+        now = time.monotonic()
+        done = {t.out: generations_done(t) for t in ts}  # generation 0 counts: a finished run has G + 1
+        for t in ts:
+            if done[t.out] and t.out not in first:
+                first[t.out] = (now, done[t.out])
+        if now - last[0] < LOG_EVERY_S and not any(done[t.out] > t.config["generations"] and t.out not in ended
+                                                   and first[t.out][1] <= t.config["generations"] for t in ts):
+            return
+        last[0] = now
+        for t in ts:
+            total = t.config["generations"]
+            if t.out not in first or t.out in ended or first[t.out][1] > total:
+                continue
+            (t0, g0), g = first[t.out], done[t.out]
+            rate = ""
+            if g > g0:
+                per_gen = (now - t0) / (g - g0)
+                rate = f", {per_gen:.1f} s/gen, about {(total + 1 - g) * per_gen / 60:.0f} min left"
+            if g > total:
+                ended.add(t.out)
+            console.print(f"{time.strftime('%H:%M:%S')} {_task_name(t)}: gen {g - 1}/{total}{rate}", soft_wrap=True)
+
+    return monitor
 
 
 LOG_EVERY_S = 60.0  # without a terminal (a background run's log): one progress line a minute
@@ -366,16 +411,17 @@ _CONFIG = typer.Option(None, "--config", help="TOML file (configs/*.toml); optio
 _TASK = typer.Option(None, "--task", help="any of `voxtai tasks` (default Walker-v0)")
 _LAUNCHER = typer.Option("local", "--launcher", help="local, ray or slurm (submitit)")
 _REPS_PER_TASK = typer.Option(None, "--reps-per-task", help="cut the repetitions into groups of K, one task each")
+_WORKERS = typer.Option(1, "--workers", help="local launcher: run tasks in N processes of this machine at once")
 _RAY_ADDRESS = typer.Option(None, "--ray-address", help="Ray cluster (default $RAY_ADDRESS, else a local one)")
 _PARTITION = typer.Option(None, "--slurm-partition")
 _SLURM_TIME = typer.Option(24 * 60, "--slurm-time", help="minutes per job")
 _SLURM_GPUS = typer.Option(0, "--slurm-gpus", help="GPUs per job")
 
 
-def _options(launcher, reps_per_task, ray_address, partition, slurm_time, slurm_gpus):
+def _options(launcher, reps_per_task, workers, ray_address, partition, slurm_time, slurm_gpus):
     from voxtai.experiments.launch import LaunchOptions
 
-    return LaunchOptions(launcher=launcher, reps_per_task=reps_per_task, ray_address=ray_address,
+    return LaunchOptions(launcher=launcher, reps_per_task=reps_per_task, workers=workers, ray_address=ray_address,
                          slurm_partition=partition, slurm_time_min=slurm_time, slurm_gpus=slurm_gpus)
 _OUT = typer.Option(None, "--out", help="run directory (default results/<experiment>-<controller>)")
 _RESUME = typer.Option(False, "--resume", help="continue the run in --out from its last checkpoint")
@@ -394,6 +440,7 @@ def coopt(
     resume: bool = _RESUME,
     launcher: str = _LAUNCHER,
     reps_per_task: Optional[int] = _REPS_PER_TASK,
+    workers: int = _WORKERS,
     ray_address: Optional[str] = _RAY_ADDRESS,
     slurm_partition: Optional[str] = _PARTITION,
     slurm_time: int = _SLURM_TIME,
@@ -402,7 +449,7 @@ def coopt(
     """Co-optimise body and controller (paper 4.1); all repetitions in one batch."""
     _study("coopt", "coopt", config, out, resume,
            dict(controller=controller, reps=reps, generations=generations, seed=seed, task=task),
-           _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus))
+           _options(launcher, reps_per_task, workers, ray_address, slurm_partition, slurm_time, slurm_gpus))
 
 
 @app.command()
@@ -419,6 +466,7 @@ def fixed(
     resume: bool = _RESUME,
     launcher: str = _LAUNCHER,
     reps_per_task: Optional[int] = _REPS_PER_TASK,
+    workers: int = _WORKERS,
     ray_address: Optional[str] = _RAY_ADDRESS,
     slurm_partition: Optional[str] = _PARTITION,
     slurm_time: int = _SLURM_TIME,
@@ -429,7 +477,7 @@ def fixed(
     _study("fixed", name, config, out, resume,
            dict(bodies=list(body) if body else None, controller=controller, reps=reps,
                 generations=generations, seed=seed, task=task),
-           _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus))
+           _options(launcher, reps_per_task, workers, ray_address, slurm_partition, slurm_time, slurm_gpus))
 
 
 @app.command()
@@ -447,6 +495,7 @@ def transfer(
                                        "(each run is always evaluated on its own task)"),
     launcher: str = _LAUNCHER,
     reps_per_task: Optional[int] = typer.Option(None, "--reps-per-task", help="sources (run champions) per task"),
+    workers: int = _WORKERS,
     ray_address: Optional[str] = _RAY_ADDRESS,
     slurm_partition: Optional[str] = _PARTITION,
     slurm_time: int = _SLURM_TIME,
@@ -473,7 +522,7 @@ def transfer(
             own = load_config(run / "config.toml").task if (run / "config.toml").exists() else None
             if own is not None and own != task:
                 raise VoxtaiError(f"{run}: a run on {own}, not {task}")
-    options = _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus)
+    options = _options(launcher, reps_per_task, workers, ray_address, slurm_partition, slurm_time, slurm_gpus)
     with DirectoryLock(out):
         rows, path = _transfer(runs, sorted(set(distance)), neighbours, shots, generation, seed, out, arch, options)
     table = Table(title="mean relative change in fitness")
@@ -495,8 +544,10 @@ def _transfer(runs, distance, neighbours, shots, generation, seed, out, arch, op
         from voxtai.experiments.launch import launch, run_transfer_task, split_transfer
         from voxtai.experiments.transfer import merge_parts
 
-        tasks = split_transfer(runs, generation, distance, neighbours, shots, seed, out, options.reps_per_task)
-        with console.status(f"transfer: {len(tasks)} task(s) on {options.launcher}"):
+        tasks = split_transfer(runs, generation, distance, neighbours, shots, seed, out, options.reps_per_task,
+                               options.workers)
+        where = f"{options.workers} workers" if options.workers > 1 else options.launcher
+        with console.status(f"transfer: {len(tasks)} task(s) on {where}"):
             parts = launch(tasks, options, fn=run_transfer_task)
         merge_parts([Path(p) for p in parts], path)
     else:  # resumable: a rerun with the same arguments keeps the slices of sources already done
@@ -519,6 +570,7 @@ def study(
     out: Path = typer.Option(Path("results/smoke"), "--out"),
     launcher: str = _LAUNCHER,
     reps_per_task: Optional[int] = _REPS_PER_TASK,
+    workers: int = _WORKERS,
     ray_address: Optional[str] = _RAY_ADDRESS,
     slurm_partition: Optional[str] = _PARTITION,
     slurm_time: int = _SLURM_TIME,
@@ -528,7 +580,7 @@ def study(
     from voxtai.study import load_study, run_study
 
     plan = load_study(config)
-    options = _options(launcher, reps_per_task, ray_address, slurm_partition, slurm_time, slurm_gpus)
+    options = _options(launcher, reps_per_task, workers, ray_address, slurm_partition, slurm_time, slurm_gpus)
     for made in run_study(plan, out, options, lambda tasks: _launch(tasks, options), console.print):
         console.print(f"figures: {len(made['figures'])} files in {Path(made['report']).parent}/figures/; "
                       f"report: {made['report']}")

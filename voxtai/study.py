@@ -157,13 +157,28 @@ def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path,
             if group_dirs:
                 name = "coopt" if group is coopt else "fixed"
                 jobs = split_transfer(group_dirs, generations, t["distances"], t["neighbours"], (0, 1), t["seed"],
-                                      where / "transfer" / name, options.reps_per_task)
+                                      where / "transfer" / name, options.reps_per_task, options.workers)
                 announce(f"transfer ({name}): {len(jobs)} task(s) for {len(group_dirs)} run(s)")
                 report = slice_announcer(f"transfer ({name})", announce)
-                parts += launch(jobs, options, fn=run_transfer_task,
+                parts += launch(jobs, options, fn=run_transfer_task, monitor=_sources_monitor(report),
                                 run_local=lambda job: run_transfer_task(job, progress=report))
         merge_parts([Path(p) for p in parts], table)
     return plot_results([where], where / "figures", where)
+
+
+def _sources_monitor(report: Callable[[float, int], None]) -> Callable[[list], None]:
+    """A launcher monitor that reports the sources done over all transfer tasks when it changes."""
+    from voxtai.experiments.launch import sources_done
+
+    last = [-1]
+
+    def monitor(jobs: list) -> None:
+        done = sum(sources_done(j) for j in jobs)
+        if done != last[0]:
+            last[0] = done
+            report(done, sum(j.last - j.first for j in jobs))
+
+    return monitor
 
 
 def slice_announcer(label: str, announce: Callable[[str], None]) -> Callable[[float, int], None]:

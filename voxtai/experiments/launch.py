@@ -1,4 +1,5 @@
-"""Spreading a study's repetition groups over processes or machines: local, Ray, SLURM (submitit).
+"""Spreading a study's repetition groups over processes or machines: local (in this process, or
+in `workers` processes of this machine), Ray, SLURM (submitit).
 
 A study of R repetitions is cut into groups of K (`--reps-per-task K`); each group is one task
 that batches its K repetitions in one simulator on its node and writes its own run directory
@@ -36,16 +37,26 @@ class LaunchOptions:
     slurm_cpus: int | None = None
     slurm_cluster: str | None = None  # submitit's cluster: None = auto (slurm), "local" for tests
     cpus_per_task: int = 1  # Ray's num_cpus per task
+    workers: int = 1  # local launcher: tasks run in this many processes of this machine at once
 
     def __post_init__(self):
         if self.launcher not in LAUNCHERS:
             raise VoxtaiError(f"unknown launcher {self.launcher!r}; choose local, ray or slurm")
         if self.reps_per_task is not None and self.reps_per_task < 1:
             raise VoxtaiError("--reps-per-task must be at least 1")
+        if self.workers < 1:
+            raise VoxtaiError(f"--workers must be at least 1, got {self.workers}")
+        if self.workers > 1 and self.launcher != "local":
+            raise VoxtaiError(f"--workers is for the local launcher; {self.launcher} places its own tasks")
 
     @property
     def distributed(self) -> bool:
-        return self.launcher != "local" or self.reps_per_task is not None
+        return self.launcher != "local" or self.reps_per_task is not None or self.workers > 1
+
+    @property
+    def in_process(self) -> bool:
+        """Tasks run one after another in this process (with its detailed progress bar)."""
+        return self.launcher == "local" and self.workers == 1
 
 
 @dataclass
@@ -140,13 +151,57 @@ def launch(tasks: list, options: LaunchOptions, monitor: Callable[[list], None] 
            poll_s: float = 0.5, run_local: Callable | None = None, fn: Callable = None) -> list:
     """Run fn(task) for every task with the chosen launcher (default fn: evolve a run task);
     `monitor(tasks)` is called while they run. The local launcher runs them one after another in
-    this process, with `run_local` when given (e.g. to show a detailed progress bar)."""
+    this process, with `run_local` when given (e.g. to show a detailed progress bar), or with
+    `workers` > 1 in that many processes of this machine."""
     fn = fn or run_task
-    if options.launcher == "local":
+    if options.in_process:
         return [(run_local or fn)(t) for t in tasks]
+    if options.launcher == "local":
+        return _launch_pool(tasks, fn, options, monitor, poll_s)
     if options.launcher == "ray":
         return _launch_ray(tasks, fn, options, monitor, poll_s)
     return _launch_slurm(tasks, fn, options, monitor, poll_s)
+
+
+def _one_thread_each() -> None:
+    """Worker start-up: one torch and one Taichi thread per worker process. Processes that share
+    cores otherwise slow each other far beyond their share (torch's OpenMP threads spin while
+    they wait); the results do not depend on the thread counts."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+    os.environ["VOXTAI_CPU_THREADS"] = "1"
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _launch_pool(tasks, fn, options, monitor, poll_s) -> list:
+    """The tasks in `workers` fresh processes of this machine, in order as workers come free; the
+    first failure stops the rest (their runs keep their checkpoints, so a rerun continues)."""
+    import multiprocessing
+    from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    context = multiprocessing.get_context("spawn")  # a fresh interpreter: no forked Taichi or torch state
+    with ProcessPoolExecutor(min(options.workers, len(tasks)) or 1, mp_context=context,
+                             initializer=_one_thread_each) as pool:
+        futures = [pool.submit(fn, t) for t in tasks]
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=poll_s, return_when=FIRST_EXCEPTION)
+            if monitor:
+                monitor(tasks)
+            failed = [f for f in done if f.exception() is not None]
+            if failed:
+                for f in pending:
+                    f.cancel()
+                exc = failed[0].exception()
+                if isinstance(exc, VoxtaiError):
+                    raise exc
+                if isinstance(exc, BrokenProcessPool):
+                    raise VoxtaiError("a worker process died (killed, or out of memory); run the "
+                                      "same command again to continue from the checkpoints") from None
+                raise VoxtaiError(f"a worker failed: {type(exc).__name__}: {exc}") from None
+        return [f.result() for f in futures]
 
 
 def _launch_ray(tasks, fn, options, monitor, poll_s) -> list:
@@ -252,12 +307,23 @@ def run_transfer_task(task: TransferTask, progress: Callable[[float, int], None]
     return task.out
 
 
+def sources_done(task: TransferTask) -> int:
+    """Sources a transfer task has finished: all once its part exists, else its finished slices."""
+    from voxtai.experiments.transfer import slice_dir
+
+    if Path(task.out).exists():
+        return task.last - task.first
+    return sum(int(b) - int(a) for a, b in
+               (f.stem.removeprefix("sources").split("-") for f in slice_dir(Path(task.out)).glob("sources*-*.csv")))
+
+
 def split_transfer(runs: list[Path], generations, distances, neighbours, shots, seed, out: Path,
-                   sources_per_task: int | None) -> list[TransferTask]:
+                   sources_per_task: int | None, parts: int = 1) -> list[TransferTask]:
+    """Tasks of `sources_per_task` sources each, or else `parts` tasks of about equal size."""
     from voxtai.experiments.transfer import load_sources
 
     n = sum(len(load_sources(Path(r), generations)) for r in runs)
-    size = sources_per_task or max(n, 1)
+    size = sources_per_task or max(-(-n // parts), 1)
     return [TransferTask(str(out / "parts" / f"sources{a:04d}.csv"), [str(r) for r in runs], generations,
                          list(distances), neighbours, tuple(shots), seed, a, min(a + size, n))
             for a in range(0, n, size)]

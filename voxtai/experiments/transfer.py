@@ -184,6 +184,11 @@ def transfer_study(sources: list[Source], distances: list[int], count: int = 20,
 SLICE_SOURCES = 8  # sources per resumable slice of a table: a killed study loses minutes, not the table
 
 
+def slice_dir(path: Path) -> Path:
+    """Where the finished slices of the table `path` wait until it is complete."""
+    return path.with_name(path.name + ".slices")
+
+
 def transfer_table(sources: list[Source], distances: list[int], count: int, shots, seed: int, path: Path,
                    first_index: int = 0, arch: str | None = None,
                    progress: Callable[[float, int], None] | None = None) -> None:
@@ -195,7 +200,7 @@ def transfer_table(sources: list[Source], distances: list[int], count: int, shot
     if not sources:
         write_rows(path, [])
         return
-    slices = path.with_name(path.name + ".slices")
+    slices = slice_dir(path)
     settings = json.dumps({"sources": [[str(x.run), x.rep, x.generation] for x in sources], "first": first_index,
                            "distances": list(distances), "neighbours": count, "shots": list(shots), "seed": seed,
                            "arch": arch})
