@@ -66,13 +66,27 @@ def test_ray_two_tasks_equal_local_launcher(local_study, ray_cluster, tmp_path):
 
 
 def test_killed_ray_worker_is_retried_and_resumes_identically(local_study, ray_cluster, tmp_path):
-    out = tmp_path / "killed"
-    killed = []
+    out, killed = tmp_path / "killed", []
+    thread = _kill_when_started(out / "reps000-001", killed)
+    _study(out, LaunchOptions(launcher="ray", reps_per_task=2))
+    thread.join()
+    assert killed, "the worker finished before it could be killed"
+    assert _files(out) == _files(local_study)
+    launch(split(CONFIG, out, 2), LaunchOptions(launcher="ray", reps_per_task=2))  # finished: nothing to do
+    assert _files(out) == _files(local_study)
 
+
+def test_two_worker_processes_equal_the_local_launcher(local_study, tmp_path):
+    out, seen = tmp_path / "workers", []
+    _study(out, LaunchOptions(reps_per_task=2, workers=2), monitor=lambda ts: seen.append(len(ts)))
+    assert _files(out) == _files(local_study) and seen and set(seen) == {2}
+
+
+def _kill_when_started(target: Path, killed: list) -> threading.Thread:
+    """SIGKILL the worker of `target` once it has logged two generations and before it finishes."""
     def assassin():
         deadline = time.time() + 120
-        target = out / "reps000-001"
-        while time.time() < deadline and not killed:
+        while time.time() < deadline:
             pid_file, fitness = target / ".worker.pid", target / "fitness.csv"
             if pid_file.exists() and fitness.exists() and len(fitness.read_text().splitlines()) >= 1 + 2 * 2:
                 if not (target / "FINISHED").exists():
@@ -83,11 +97,19 @@ def test_killed_ray_worker_is_retried_and_resumes_identically(local_study, ray_c
 
     thread = threading.Thread(target=assassin)
     thread.start()
-    _study(out, LaunchOptions(launcher="ray", reps_per_task=2))
+    return thread
+
+
+def test_a_killed_worker_process_is_one_line_and_the_rerun_resumes_identically(local_study, tmp_path):
+    from voxtai.errors import VoxtaiError
+
+    out, killed = tmp_path / "killed-worker", []
+    thread = _kill_when_started(out / "reps002-003", killed)
+    with pytest.raises(VoxtaiError, match="worker process died"):
+        _study(out, LaunchOptions(reps_per_task=2, workers=2))
     thread.join()
     assert killed, "the worker finished before it could be killed"
-    assert _files(out) == _files(local_study)
-    launch(split(CONFIG, out, 2), LaunchOptions(launcher="ray", reps_per_task=2))  # finished: nothing to do
+    launch(split(CONFIG, out, 2), LaunchOptions(reps_per_task=2, workers=2))
     assert _files(out) == _files(local_study)
 
 
@@ -105,3 +127,7 @@ def test_launcher_errors():
         LaunchOptions(launcher="k8s")
     with pytest.raises(VoxtaiError, match="reps-per-task"):
         LaunchOptions(reps_per_task=0)
+    with pytest.raises(VoxtaiError, match="workers must be at least 1"):
+        LaunchOptions(workers=0)
+    with pytest.raises(VoxtaiError, match="workers is for the local launcher"):
+        LaunchOptions(launcher="ray", workers=2)

@@ -83,6 +83,55 @@ def test_a_published_study_plots_to_the_same_report(tiny_study, tmp_path):
     assert (replot / "fig4_gaits.png").exists() and (replot / "fig9_transfer_coopt.png").exists()
 
 
+def test_an_unfinished_study_carried_to_a_fresh_machine_finishes_to_the_same_report(tiny_study, tmp_path):
+    """What has finished travels (--unfinished), the rest runs again there, and the result is the same."""
+    import shutil
+
+    config, out = tiny_study
+    study = tmp_path / "study"
+    shutil.copytree(out, study)
+    (study / "fixed-worm-global" / "FINISHED").unlink()  # as if it were still running
+    for name in ("transfer/transfer.csv", "report.md", "report.csv", "claims.md", "claims.csv"):
+        (study / name).unlink()
+    shutil.rmtree(study / "transfer" / "fixed")
+    shutil.rmtree(study / "figures")
+    carry = tmp_path / "carry"
+    result = CliRunner().invoke(app, ["publish", str(study), "--out", str(carry), "--unfinished",
+                                      "--generation", "1", "--generation", "2"])
+    assert result.exit_code == 0, result.output
+    assert not (carry / "fixed-worm-global").exists() and (carry / "fixed-worm-modular" / "FINISHED").exists()
+    assert (carry / "transfer" / "coopt" / "parts" / "sources0000.csv").exists()
+    assert sorted(p.name for p in (carry / "coopt-global" / "genomes").iterdir()) == [
+        "rep000_gen00001.npz", "rep000_gen00002.npz", "rep001_gen00001.npz", "rep001_gen00002.npz"]
+    assert not list(carry.rglob("checkpoint*")) and not list(carry.rglob("genealogy.csv"))
+
+    shutil.rmtree(study)
+    shutil.copytree(carry, study)  # the fresh machine: the carried copy at the study's own path
+    result = CliRunner().invoke(app, ["study", "--config", str(config), "--out", str(study)])
+    assert result.exit_code == 0, result.output
+    assert result.output.count("finished earlier, skipped") == 5
+    for name in ("report.csv", "claims.csv"):
+        assert (study / name).read_text() == (out / name).read_text(), name
+    published = tmp_path / "published"
+    result = CliRunner().invoke(app, ["publish", str(study), "--out", str(published)])
+    assert result.exit_code == 0, result.output
+    assert (published / "coopt-global" / "genealogy.csv.gz").read_bytes() == (
+        carry / "coopt-global" / "genealogy.csv.gz").read_bytes()
+
+
+def test_publish_refuses_what_it_cannot_copy(tiny_study, tmp_path):
+    _, out = tiny_study
+    result = CliRunner().invoke(app, ["publish", str(out), "--out", str(tmp_path / "p"), "--generation", "1"])
+    assert result.exit_code == 1 and "--generation goes with --unfinished" in result.output
+    running = tmp_path / "running" / "coopt-modular"
+    running.mkdir(parents=True)
+    (running / "config.toml").write_bytes((out / "coopt-modular" / "config.toml").read_bytes())
+    result = CliRunner().invoke(app, ["publish", str(running.parent), "--out", str(tmp_path / "p")])
+    assert result.exit_code == 1 and "have not finished" in result.output and "--unfinished" in result.output
+    result = CliRunner().invoke(app, ["publish", str(running.parent), "--out", str(tmp_path / "p"), "--unfinished"])
+    assert result.exit_code == 1 and "no run has finished yet" in result.output
+
+
 REPRO = Path(__file__).resolve().parent.parent / "results" / "repro"
 
 

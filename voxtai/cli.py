@@ -605,12 +605,18 @@ def plot(
 def publish(
     study_dir: Path = typer.Argument(..., help="a finished study (voxtai study --out DIR)"),
     out: Path = typer.Option(..., "--out", help="new directory for the data-only copy"),
+    unfinished: bool = typer.Option(False, "--unfinished", help="a study under way: carry its finished runs and "
+                                    "transfer slices, to continue it on another machine"),
+    generation: Optional[List[int]] = typer.Option(None, "--generation", help="with --unfinished: also keep "
+                                                   "the champions of these generations (the transfer's)"),
 ):
     """A finished study's data-only copy (logs, genealogy.csv.gz, champions, figures, report) that
     voxtai plot reads back; no checkpoints."""
     from voxtai.publish import publish as publish_study, size_mb
 
-    written = publish_study(study_dir, out)
+    if generation and not unfinished:
+        raise VoxtaiError("--generation goes with --unfinished (a finished study keeps its last generation)")
+    written = publish_study(study_dir, out, unfinished, tuple(generation or ()))
     console.print(f"{out}/: {len(written)} files, {size_mb(written):.1f} MB")
 
 

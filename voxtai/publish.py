@@ -19,15 +19,26 @@ from voxtai.experiments.transfer import saved_generations
 STUDY_FILES = ("report.md", "report.csv", "claims.md", "claims.csv", "transfer/transfer.csv")
 
 
-def publish(study: Path, out: Path) -> list[Path]:
-    """Copy the kept files of `study` into `out` (a new or empty directory); returns them."""
+def publish(study: Path, out: Path, unfinished: bool = False, generations: tuple[int, ...] = ()) -> list[Path]:
+    """Copy the kept files of `study` into `out` (a new or empty directory); returns them.
+
+    `unfinished`: a study still under way gives what it has finished so far, in the form
+    `voxtai study` continues from once copied back to the study's own path (its transfer slices
+    name their runs by that path): the finished runs with their FINISHED marker and their genomes
+    at `generations` too (the transfer's sampled generations), and every finished transfer slice.
+    Unfinished runs are left out (they start again). This carries a study that outlives one
+    machine's session, and never stands for its result."""
     study, out = Path(study), Path(out)
     runs = sorted(p.parent for p in study.rglob("config.toml"))
     if not runs:
         raise VoxtaiError(f"{study}: holds no run directories")
-    unfinished = [str(r.relative_to(study)) for r in runs if not (r / "FINISHED").exists()]
-    if unfinished:
-        raise VoxtaiError(f"{study}: run(s) {', '.join(unfinished)} have not finished; publish a complete study only")
+    done = [r for r in runs if (r / "FINISHED").exists()]
+    if len(done) < len(runs) and not unfinished:
+        pending = ", ".join(str(r.relative_to(study)) for r in runs if r not in done)
+        raise VoxtaiError(f"{study}: run(s) {pending} have not finished; publish a complete study only "
+                          f"(or --unfinished to carry what has finished)")
+    if not done:
+        raise VoxtaiError(f"{study}: no run has finished yet; nothing to carry")
     if out.exists() and any(out.iterdir()):
         raise VoxtaiError(f"{out}: exists and is not empty")
     written = []
@@ -36,18 +47,26 @@ def publish(study: Path, out: Path) -> list[Path]:
         atomic_write(out / rel, src.read_bytes())
         written.append(out / rel)
 
-    for run in runs:
+    for run in done:
         rel = run.relative_to(study)
-        for name in ("config.toml", "fitness.csv"):
+        for name in ("config.toml", "fitness.csv") + (("FINISHED",) if unfinished else ()):
             copy(run / name, rel / name)
-        atomic_write(out / rel / "genealogy.csv.gz", gzip.compress((run / "genealogy.csv").read_bytes(), mtime=0))
-        written.append(out / rel / "genealogy.csv.gz")
-        last = saved_generations(run)[-1]
-        for genome in sorted((run / "genomes").glob(f"rep*_gen{last:05d}.npz")):
-            copy(genome, rel / "genomes" / genome.name)
+        if (run / "genealogy.csv").exists():
+            atomic_write(out / rel / "genealogy.csv.gz", gzip.compress((run / "genealogy.csv").read_bytes(), mtime=0))
+            written.append(out / rel / "genealogy.csv.gz")
+        else:  # a study continued from a carried copy
+            copy(run / "genealogy.csv.gz", rel / "genealogy.csv.gz")
+        saved = saved_generations(run)
+        for g in sorted({saved[-1]} | (set(generations) & set(saved) if unfinished else set())):
+            for genome in sorted((run / "genomes").glob(f"rep*_gen{g:05d}.npz")):
+                copy(genome, rel / "genomes" / genome.name)
     for name in STUDY_FILES:
         if (study / name).exists():
             copy(study / name, Path(name))
+    if unfinished:  # finished parts and slices of transfer tables (settings.json says what they hold)
+        for f in sorted((study / "transfer").rglob("*")) if (study / "transfer").is_dir() else []:
+            if f.is_file() and (f.suffix == ".csv" or f.name == "settings.json"):
+                copy(f, f.relative_to(study))
     if (study / "figures").is_dir():
         for figure in sorted((study / "figures").iterdir()):
             copy(figure, Path("figures") / figure.name)
