@@ -75,6 +75,8 @@ def test_a_published_study_plots_to_the_same_report(tiny_study, tmp_path):
     assert result.exit_code == 0, result.output
     assert not list(published.rglob("checkpoint*")) and list(published.rglob("genealogy.csv.gz"))
     assert not list(published.rglob("genealogy.csv"))
+    runs = {line.split(",")[0] for line in (published / "transfer" / "transfer.csv").read_text().splitlines()[1:]}
+    assert runs == {"coopt-modular", "coopt-global", "fixed-worm-modular", "fixed-worm-global"}  # no machine paths
     replot = tmp_path / "replot"
     result = CliRunner().invoke(app, ["plot", str(published), "--out", str(replot)])
     assert result.exit_code == 0, result.output

@@ -9,7 +9,9 @@ checkpoints, logs of unfinished runs, or intermediate genomes.
 
 from __future__ import annotations
 
+import csv
 import gzip
+import io
 from pathlib import Path
 
 from voxtai.errors import VoxtaiError
@@ -63,6 +65,9 @@ def publish(study: Path, out: Path, unfinished: bool = False, generations: tuple
     for name in STUDY_FILES:
         if (study / name).exists():
             copy(study / name, Path(name))
+    table = out / "transfer" / "transfer.csv"
+    if table.exists():
+        atomic_write(table, _runs_named_within(table.read_bytes(), study))
     if unfinished:  # finished parts and slices of transfer tables (settings.json says what they hold)
         for f in sorted((study / "transfer").rglob("*")) if (study / "transfer").is_dir() else []:
             if f.is_file() and (f.suffix == ".csv" or f.name == "settings.json"):
@@ -71,6 +76,21 @@ def publish(study: Path, out: Path, unfinished: bool = False, generations: tuple
         for figure in sorted((study / "figures").iterdir()):
             copy(figure, Path("figures") / figure.name)
     return written
+
+
+def _runs_named_within(table: bytes, study: Path) -> bytes:
+    """A transfer table whose `run` column names each run by its place in the study (coopt-modular),
+    not by the machine's path to it; the analyses match runs by trailing path components."""
+    rows = list(csv.reader(io.StringIO(table.decode(), newline="")))
+    column = rows[0].index("run")
+    root = study.resolve()
+    for row in rows[1:]:
+        run = Path(row[column]).resolve()
+        if run.is_relative_to(root):
+            row[column] = run.relative_to(root).as_posix()
+    buf = io.StringIO(newline="")
+    csv.writer(buf).writerows(rows)
+    return buf.getvalue().encode()
 
 
 def size_mb(paths: list[Path]) -> float:
