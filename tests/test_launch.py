@@ -131,3 +131,25 @@ def test_launcher_errors():
         LaunchOptions(workers=0)
     with pytest.raises(VoxtaiError, match="workers is for the local launcher"):
         LaunchOptions(launcher="ray", workers=2)
+
+
+@pytest.mark.skipif(not os.uname().sysname == "Linux", reason="workers end with their parent on Linux")
+def test_killing_the_command_ends_its_worker_processes(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "orphans"
+    command = subprocess.Popen([sys.executable, "-m", "voxtai", "coopt", "--controller", "modular", "--reps", "2",
+                                "--generations", "200", "--reps-per-task", "1", "--workers", "2", "--out", str(out)],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    pid_files = [out / "reps000-000" / ".worker.pid", out / "reps001-001" / ".worker.pid"]
+    deadline = time.time() + 120
+    while time.time() < deadline and not all(p.exists() and p.read_text() for p in pid_files):
+        time.sleep(0.1)
+    workers = [int(p.read_text()) for p in pid_files]
+    command.kill()
+    command.wait()
+    deadline = time.time() + 10
+    while time.time() < deadline and any(Path(f"/proc/{w}").exists() for w in workers):
+        time.sleep(0.1)
+    assert not any(Path(f"/proc/{w}").exists() for w in workers), "a worker outlived the killed command"

@@ -13,6 +13,7 @@ one rich view by reading the groups' fitness.csv files.
 from __future__ import annotations
 
 import os
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -166,7 +167,13 @@ def launch(tasks: list, options: LaunchOptions, monitor: Callable[[list], None] 
 def _one_thread_each() -> None:
     """Worker start-up: one torch and one Taichi thread per worker process. Processes that share
     cores otherwise slow each other far beyond their share (torch's OpenMP threads spin while
-    they wait); the results do not depend on the thread counts."""
+    they wait); the results do not depend on the thread counts. On Linux a worker also ends with
+    the process that started it (a killed study leaves no run going on without it)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     os.environ["OMP_NUM_THREADS"] = "1"
     os.environ["VOXTAI_CPU_THREADS"] = "1"
     import torch
