@@ -60,14 +60,17 @@ def _one_panel(runs: list[RunData], group: str, title: str):
 
 
 def fig3(runs: list[RunData], out: Path) -> list[Path]:
-    fig, ax, curves = _one_panel(runs, "coopt", "Co-optimisation: best fitness (mean, 95 % bootstrap CI)")
-    if fig is None:
+    """The curves, and the champions' box plot in a panel beside them on the same fitness axis
+    (an inset would hide the curves wherever they happen to run)."""
+    curves = by_controller(runs, "coopt")
+    if not curves:
         return []
-    inset = ax.inset_axes([0.08, 0.55, 0.3, 0.38])
+    fig, (ax, box) = plt.subplots(1, 2, figsize=(7.5, 4), sharey=True, gridspec_kw={"width_ratios": [4, 1]})
+    _curves(ax, curves, "Co-optimisation: best fitness (mean, 95 % bootstrap CI)")
     present = [c for c in CONTROLLERS if c in curves]
-    _boxes(inset, [curves[c][:, -1] for c in present], present)
-    inset.set_title("champions", fontsize=7)
-    inset.tick_params(labelsize=6)
+    _boxes(box, [curves[c][:, -1] for c in present], present)
+    box.set_title(f"champions, gen {next(iter(curves.values())).shape[1] - 1}", fontsize=8)
+    box.tick_params(labelsize=7)
     return _save(fig, out, "fig3_coopt")
 
 
