@@ -70,7 +70,8 @@ def publish(study: Path, out: Path, unfinished: bool = False, generations: tuple
         atomic_write(table, _runs_named_within(table.read_bytes(), study))
     if unfinished:  # finished parts and slices of transfer tables (settings.json says what they hold)
         for f in sorted((study / "transfer").rglob("*")) if (study / "transfer").is_dir() else []:
-            if f.is_file() and (f.suffix == ".csv" or f.name == "settings.json"):
+            slices_done = f.name == "settings.json" and any(f.parent.glob("*.csv"))  # else it carries nothing
+            if f.is_file() and (f.suffix == ".csv" or slices_done):
                 copy(f, f.relative_to(study))
     if (study / "figures").is_dir():
         for figure in sorted((study / "figures").iterdir()):
