@@ -153,3 +153,31 @@ def test_killing_the_command_ends_its_worker_processes(tmp_path):
     while time.time() < deadline and any(Path(f"/proc/{w}").exists() for w in workers):
         time.sleep(0.1)
     assert not any(Path(f"/proc/{w}").exists() for w in workers), "a worker outlived the killed command"
+
+
+def test_background_log_has_one_end_line_per_task_it_saw_running(tmp_path):
+    """Without a terminal, `--workers` logs each task's generation; a task that ends gets its line
+    at once and only once, and one already finished when first seen gets none."""
+    from types import SimpleNamespace
+
+    from voxtai import cli
+
+    def task(name, generations_done):
+        out = tmp_path / name
+        out.mkdir()
+        (out / "fitness.csv").write_text("header\n" + "row\n" * generations_done)
+        return SimpleNamespace(out=str(out), config={"generations": 3, "reps": 1})
+
+    running, waiting, done_before = task("coopt-modular", 1), task("coopt-global", 0), task("fixed-worm-global", 4)
+    tasks = [running, waiting, done_before]
+    monitor = cli._task_log_lines(tasks)
+    with cli.console.capture() as first:
+        monitor(tasks)
+    (Path(running.out) / "fitness.csv").write_text("header\n" + "row\n" * 4)
+    with cli.console.capture() as end:
+        monitor(tasks)
+    with cli.console.capture() as after:
+        monitor(tasks)
+    assert first.get() == "" and after.get() == ""  # within LOG_EVERY_S and nothing just ended
+    lines = end.get().splitlines()
+    assert len(lines) == 1 and "coopt-modular: gen 3/3, " in lines[0] and "s/gen" in lines[0]

@@ -349,14 +349,20 @@ def _task_log_lines(tasks):
         for t in ts:
             if done[t.out] and t.out not in first:
                 first[t.out] = (now, done[t.out])
-        if now - last[0] < LOG_EVERY_S and not any(done[t.out] > t.config["generations"] and t.out not in ended
-                                                   and first[t.out][1] <= t.config["generations"] for t in ts):
+
+        def followed(t) -> bool:  # seen running here, and no end line yet
+            return t.out in first and t.out not in ended and first[t.out][1] <= t.config["generations"]
+
+        def just_ended(t) -> bool:
+            return followed(t) and done[t.out] > t.config["generations"]
+
+        if now - last[0] < LOG_EVERY_S and not any(just_ended(t) for t in ts):
             return
         last[0] = now
         for t in ts:
-            total = t.config["generations"]
-            if t.out not in first or t.out in ended or first[t.out][1] > total:
+            if not followed(t):
                 continue
+            total = t.config["generations"]
             (t0, g0), g = first[t.out], done[t.out]
             rate = ""
             if g > g0:
