@@ -38,6 +38,22 @@ def voxtai_rate(vec: ve.VoxtaiVectorEnv, steps: int, clock: list[int]) -> float:
     return vec.num_envs * steps / (time.perf_counter() - start)
 
 
+def ask(oracle: subprocess.Popen, num_envs: int, steps: int) -> dict:
+    """One timing request to the EvoGym process; waits for its answer, so voxtai is never timed
+    while EvoGym still runs."""
+    oracle.stdin.write(json.dumps({"num_envs": num_envs, "steps": steps}) + "\n")
+    oracle.stdin.flush()
+    line = oracle.stdout.readline()
+    try:
+        answer = json.loads(line)
+        if answer["env_steps"] != num_envs * steps:
+            raise ValueError
+        return answer
+    except (ValueError, KeyError, TypeError):
+        raise SystemExit(f"--vs-evogym: the EvoGym process answered {line.strip()!r} to a request for "
+                         f"{num_envs} envs x {steps} steps") from None
+
+
 def steps_for(num_envs: int, env_steps: int) -> int:
     """Vector steps that make about `env_steps` env-steps (at least 2)."""
     return max(2, env_steps // num_envs)
@@ -76,14 +92,9 @@ def main() -> None:
         for r in range(args.rounds):
             for n in args.num_envs:
                 if oracle is not None:
-                    request = {"num_envs": n, "steps": steps_for(n, args.evogym_env_steps)}
                     if r == 0:  # builds EvoGym's n envs; time again for the record
-                        oracle.stdin.write(json.dumps({"num_envs": n, "steps": 1}) + "\n")
-                        oracle.stdin.flush()
-                        oracle.stdout.readline()
-                    oracle.stdin.write(json.dumps(request) + "\n")
-                    oracle.stdin.flush()
-                    answer = json.loads(oracle.stdout.readline())
+                        ask(oracle, n, 1)
+                    answer = ask(oracle, n, steps_for(n, args.evogym_env_steps))
                     theirs[n].append(answer["env_steps"] / answer["seconds"])
                 ours[n].append(voxtai_rate(vecs[n], steps_for(n, args.env_steps), clocks[n]))
                 progress.advance(bar)

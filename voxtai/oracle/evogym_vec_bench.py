@@ -4,10 +4,14 @@ Run with a Python that has `evogym==2.0.0`: python evogym_vec_bench.py TASK BODY
 JSON request per stdin line, {"num_envs": N, "steps": K}, answered by one JSON line
 {"env_steps": ..., "seconds": ...}. Each N's vector env is built once (untimed) and kept, so
 repeated requests time only stepping, with the benchmark's sine actions and autoreset.
+Stdout carries the answers only: EvoGym prints a banner when it loads, which would otherwise be
+read as the first answer and pair every later answer with the request before it (and let the
+caller time voxtai while EvoGym still works on the request whose answer it has not read).
 """
 
 import json
 import math
+import os
 import sys
 import time
 
@@ -19,6 +23,8 @@ def sine_actions(t, shape):
 
 
 def main():
+    answers = os.fdopen(os.dup(1), "w")
+    os.dup2(2, 1)  # whatever EvoGym (Python or C++) prints goes to stderr
     import gymnasium as gym
     import evogym.envs  # noqa: F401  (registers the tasks)
     from evogym import get_full_connectivity
@@ -38,7 +44,8 @@ def main():
         for _ in range(job["steps"]):
             env.step(sine_actions(clocks[n], env.action_space.shape))
             clocks[n] += 1
-        print(json.dumps({"env_steps": n * job["steps"], "seconds": time.perf_counter() - start}), flush=True)
+        print(json.dumps({"env_steps": n * job["steps"], "seconds": time.perf_counter() - start}), file=answers,
+              flush=True)
 
 
 if __name__ == "__main__":
