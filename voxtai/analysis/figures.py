@@ -50,15 +50,6 @@ def _boxes(ax, data: list, names: list[str]) -> None:
     ax.set_xticks(range(1, len(names) + 1), names)
 
 
-def _one_panel(runs: list[RunData], group: str, title: str):
-    curves = by_controller(runs, group)
-    if not curves:
-        return None, None, curves
-    fig, ax = plt.subplots(figsize=(6, 4))
-    _curves(ax, curves, title)
-    return fig, ax, curves
-
-
 def fig3(runs: list[RunData], out: Path) -> list[Path]:
     """The curves, and the champions' box plot in a panel beside them on the same fitness axis
     (an inset would hide the curves wherever they happen to run)."""
@@ -87,8 +78,12 @@ def fig6(runs: list[RunData], out: Path) -> list[Path]:
 
 
 def fig7(runs: list[RunData], out: Path) -> list[Path]:
-    fig, _, _ = _one_panel(runs, "joint", "Joint training on four bodies: min-over-bodies fitness")
-    return [] if fig is None else _save(fig, out, "fig7_joint")
+    curves = by_controller(runs, "joint")
+    if not curves:
+        return []
+    fig, ax = plt.subplots(figsize=(6, 4))
+    _curves(ax, curves, "Joint training on four bodies: min-over-bodies fitness")
+    return _save(fig, out, "fig7_joint")
 
 
 def _transfer_panels(groups: dict, names: list[str], out: Path, stem: str, title: str) -> list[Path]:
