@@ -128,7 +128,8 @@ def tasks(
             for case, traj in zip(cases, run_replay(cases)):
                 p = parity(case, traj)
                 passed.setdefault(case.task, []).append((p.short_ok, p.long_ok))
-    table = Table(title="voxtai tasks (EvoGym 2.0.0)")
+    caption = None if references else "parity: add --references tests/data/tasks to replay the EvoGym recordings"
+    table = Table(title="voxtai tasks (EvoGym 2.0.0)", caption=caption)
     for col in ("task", "steps", "observation", "size", "parity short / long"):
         table.add_column(col)
     for name, task in TASKS.items():

@@ -5,7 +5,7 @@ Padding entries are never read: every kernel loop runs to the robot's own count.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -15,21 +15,33 @@ from voxtai.sim.mesh import Mesh
 
 @dataclass
 class Topology:
-    """Per-robot mesh structure on the device; constant through an episode."""
+    """Per-robot mesh structure on the device, constant through an episode: one table per kind of
+    element, which the kernel takes whole (Taichi's Python side spends about 10 us per array
+    argument on every call, a large share of a step at small batches). The named fields below are
+    views into the tables."""
 
-    n_points: torch.Tensor  # (B,) i32
-    n_edges: torch.Tensor
-    n_voxels: torch.Tensor
-    n_actuators: torch.Tensor
-    edge_ends: torch.Tensor  # (B, NE, 2) i32
-    edge_k: torch.Tensor  # (B, NE) real
-    edge_l0: torch.Tensor
-    edge_act: torch.Tensor  # (B, NE, 2) i32, -1 padded
-    vox_points: torch.Tensor  # (B, NV, 4) i32: TL, TR, BR, BL
-    vox_edges: torch.Tensor  # (B, NV, 4) i32: top, right, bottom, left
-    vox_flags: torch.Tensor  # (B, NV, 4) i32: bit 0 surface side, bit 1 stored against the outward cycle
-    vox_info: torch.Tensor  # (B, NV, 3) i32: row, col, material
-    rest_pos: torch.Tensor  # (B, NP, 2) real, Walker-v0 start positions
+    counts: torch.Tensor  # (B, 4) i32: points, edges, voxels, actuators
+    edges: torch.Tensor  # (B, NE, 4) i32: ends a, b; driving actuators (-1 = none)
+    edge_params: torch.Tensor  # (B, NE, 2) real: stiffness, build length
+    voxels: torch.Tensor  # (B, NV, 15) i32: corners, sides, side flags, row, col, material
+    rest_pos: torch.Tensor  # (B, NP, 2) real, the start positions
+
+    n_points = property(lambda t: t.counts[:, 0])
+    n_edges = property(lambda t: t.counts[:, 1])
+    n_voxels = property(lambda t: t.counts[:, 2])
+    n_actuators = property(lambda t: t.counts[:, 3])
+    edge_ends = property(lambda t: t.edges[..., 0:2])
+    edge_act = property(lambda t: t.edges[..., 2:4])
+    edge_k = property(lambda t: t.edge_params[..., 0])
+    edge_l0 = property(lambda t: t.edge_params[..., 1])
+    vox_points = property(lambda t: t.voxels[..., VOX_POINTS:VOX_POINTS + 4])  # TL, TR, BR, BL
+    vox_edges = property(lambda t: t.voxels[..., VOX_EDGES:VOX_EDGES + 4])  # top, right, bottom, left
+    # bit 0 surface side, bit 1 stored against the outward cycle
+    vox_flags = property(lambda t: t.voxels[..., VOX_FLAGS:VOX_FLAGS + 4])
+    vox_info = property(lambda t: t.voxels[..., VOX_INFO:VOX_INFO + 3])  # row, col, material
+
+
+VOX_POINTS, VOX_EDGES, VOX_FLAGS, VOX_INFO = 0, 4, 8, 12  # column groups of Topology.voxels
 
 
 def side_flags(mesh: Mesh) -> np.ndarray:
@@ -45,37 +57,28 @@ def pack(meshes: list[Mesh], device: torch.device, dtype: torch.dtype) -> Topolo
     n_p = max(m.n_points for m in meshes)
     n_e = max(m.n_edges for m in meshes)
     n_v = max(m.n_voxels for m in meshes)
-    i32 = np.int32
-    arrays = {
-        "n_points": np.array([m.n_points for m in meshes], i32),
-        "n_edges": np.array([m.n_edges for m in meshes], i32),
-        "n_voxels": np.array([m.n_voxels for m in meshes], i32),
-        "n_actuators": np.array([m.n_actuators for m in meshes], i32),
-        "edge_ends": np.zeros((b, n_e, 2), i32),
-        "edge_k": np.zeros((b, n_e)),
-        "edge_l0": np.ones((b, n_e)),
-        "edge_act": np.full((b, n_e, 2), -1, i32),
-        "vox_points": np.zeros((b, n_v, 4), i32),
-        "vox_edges": np.zeros((b, n_v, 4), i32),
-        "vox_flags": np.zeros((b, n_v, 4), i32),
-        "vox_info": np.zeros((b, n_v, 3), i32),
-        "rest_pos": np.zeros((b, n_p, 2)),
-    }
+    counts = np.array([[m.n_points, m.n_edges, m.n_voxels, m.n_actuators] for m in meshes], np.int32)
+    edges = np.zeros((b, n_e, 4), np.int32)
+    edges[..., 2:] = -1
+    edge_params = np.zeros((b, n_e, 2))
+    edge_params[..., 1] = 1.0
+    voxels = np.zeros((b, n_v, 15), np.int32)
+    rest_pos = np.zeros((b, n_p, 2))
     for r, m in enumerate(meshes):
-        arrays["edge_ends"][r, : m.n_edges] = m.edge_ends
-        arrays["edge_k"][r, : m.n_edges] = m.edge_k
-        arrays["edge_l0"][r, : m.n_edges] = m.edge_l0
-        arrays["edge_act"][r, : m.n_edges] = m.edge_actuators
-        arrays["vox_points"][r, : m.n_voxels] = m.voxel_points
-        arrays["vox_edges"][r, : m.n_voxels] = m.voxel_edges
-        arrays["vox_flags"][r, : m.n_voxels] = side_flags(m)
-        arrays["vox_info"][r, : m.n_voxels, :2] = m.voxel_cell
-        arrays["vox_info"][r, : m.n_voxels, 2] = m.voxel_material
-        arrays["rest_pos"][r, : m.n_points] = m.pos
-    tensors = {}
-    for f in fields(Topology):
-        a = arrays[f.name]
-        t = torch.from_numpy(a)
-        t = t.to(device=device, dtype=dtype if a.dtype == np.float64 else torch.int32)
-        tensors[f.name] = t.contiguous()
-    return Topology(**tensors)
+        ne, nv = m.n_edges, m.n_voxels
+        edges[r, :ne, 0:2] = m.edge_ends
+        edges[r, :ne, 2:4] = m.edge_actuators
+        edge_params[r, :ne, 0] = m.edge_k
+        edge_params[r, :ne, 1] = m.edge_l0
+        voxels[r, :nv, VOX_POINTS:VOX_POINTS + 4] = m.voxel_points
+        voxels[r, :nv, VOX_EDGES:VOX_EDGES + 4] = m.voxel_edges
+        voxels[r, :nv, VOX_FLAGS:VOX_FLAGS + 4] = side_flags(m)
+        voxels[r, :nv, VOX_INFO:VOX_INFO + 2] = m.voxel_cell
+        voxels[r, :nv, VOX_INFO + 2] = m.voxel_material
+        rest_pos[r, : m.n_points] = m.pos
+
+    def on_device(a, real=False):
+        return torch.from_numpy(a).to(device=device, dtype=dtype if real else torch.int32).contiguous()
+
+    return Topology(on_device(counts), on_device(edges), on_device(edge_params, True), on_device(voxels),
+                    on_device(rest_pos, True))

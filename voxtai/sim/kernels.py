@@ -12,17 +12,22 @@ arrays are flat (x0, y0, x1, y1, ...), the topology is copied to local arrays on
 every loop that computes per-edge values (spring forces, limit corrections) is separate from the
 scatter that adds them to points, which keeps EvoGym's summation order.
 
-Global arrays are torch tensors passed as ndarrays (B robots, padded; `n_*` say what is real):
-  points  (B, NP, 2)   pos, vel (RK4 velocity), vel_true (finite difference), pos_last
-  edges   (B, NE, 2) i32 ends, (B, NE) k and l0, (B, NE, 2) i32 driving actuators (-1 = none)
-  voxels  (B, NV, 4) i32 corners TL,TR,BR,BL; sides top,right,bottom,left; side flags (bit 0
-          surface, bit 1 stored against the outward cycle); (B, NV, 3) i32 row, col, material
+Global arrays are torch tensors passed as ndarrays, a few tables rather than one array per
+quantity because each argument costs Python time on every launch (B robots, padded; the counts
+say what is real):
+  state   (4, B, NP, 2)  pos, vel (RK4 velocity), vel_true (finite difference), pos_last
+  counts  (B, 4) i32     points, edges, voxels, actuators
+  edges   (B, NE, 4) i32 ends a, b, driving actuators (-1 = none); (B, NE, 2) stiffness, build length
+  voxels  (B, NV, 15) i32 corners TL,TR,BR,BL; sides top,right,bottom,left; side flags (bit 0
+          surface, bit 1 stored against the outward cycle); row, col, material
   robots  (B, 4) i32 status [done, steps, unstable, goal]; (B, 4) real metrics
           [com_x, com_x at reset, last reward, reward sum]; (B, NA) actions
+  terrain (NT, 12) corners and box, (NT, 4) i32 side flags, (rows, cols) i32 cell grid (worlds.py)
 """
 
 import taichi as ti
 
+from voxtai.sim.batch import VOX_EDGES, VOX_FLAGS, VOX_INFO, VOX_POINTS
 from voxtai.sim.body import RIGID
 
 arr = ti.types.ndarray()
@@ -51,7 +56,8 @@ CPU_SPREAD = 512  # see advance()
 FAR_PAIR = 256  # see surface_pairs()
 CELL_SLACK = 1e-6  # cells; see contacts()
 
-# Robot status and metric columns.
+# Rows of the point state; robot status and metric columns.
+POS, VEL, VEL_TRUE, POS_LAST = range(4)
 DONE, STEPS, UNSTABLE, GOAL = range(4)
 COM_X, COM_X0, LAST_REWARD, REWARD_SUM = range(4)
 
@@ -269,7 +275,7 @@ def surface_pairs(pair_bits: tmpl, surface: tmpl, n_surf, VP: tmpl, VRC: tmpl):
 
 @ti.func
 def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP: tmpl, VF: tmpl,
-             pair_bits: tmpl, walker: tmpl, ter_corners: tmpl, ter_box: tmpl, ter_flags: tmpl, ter_grid: tmpl):
+             pair_bits: tmpl, walker: tmpl, ter_geom: tmpl, ter_flags: tmpl, ter_grid: tmpl):
     """Contact forces C from P and vel_true U; returns the instability count (spec §3.6, §4).
 
     As in EvoGym, a touching pair of robot surface voxels contributes R(X->Y) and R(Y->X) twice
@@ -361,12 +367,12 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
                 cell = iy - n_surf
                 t = ter_grid[r_lo + cell % n_rows, g_lo + cell // n_rows]
                 if t >= 0:
-                    y_lo = ti.Vector([ter_box[t, 0], ter_box[t, 1]])
-                    y_hi = ti.Vector([ter_box[t, 2], ter_box[t, 3]])
+                    y_lo = ti.Vector([ter_geom[t, 8], ter_geom[t, 9]])
+                    y_hi = ti.Vector([ter_geom[t, 10], ter_geom[t, 11]])
                     if y_lo[0] <= x_hi[0] and x_lo[0] <= y_hi[0] and y_lo[1] <= x_hi[1] and x_lo[1] <= y_hi[1]:
                         touching = True
                         for j in ti.static(range(4)):
-                            yc[j, 0], yc[j, 1] = ter_corners[t, j, 0], ter_corners[t, j, 1]
+                            yc[j, 0], yc[j, 1] = ter_geom[t, 2 * j], ter_geom[t, 2 * j + 1]
                             yflags[j] = ter_flags[t, j]
                         yu = ti.Matrix.zero(float, 4, 2)
                         yids = ti.Vector([-1, -1, -1, -1])
@@ -465,11 +471,9 @@ def com_x(P: tmpl, n):
 
 @ti.kernel
 def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
-            max_edges: ti.template(), max_voxels: ti.template(), walker: ti.template(), actions: arr, pos: arr,
-            vel: arr, vel_true: arr, pos_last: arr, status: arr, metrics: arr, n_points: arr, n_edges: arr,
-            n_voxels: arr, edge_ends: arr, edge_k: arr, edge_l0: arr, edge_act: arr,
-            vox_points: arr, vox_edges: arr, vox_flags: arr, vox_info: arr,
-            ter_corners: arr, ter_box: arr, ter_flags: arr, ter_grid: arr):
+            max_edges: ti.template(), max_voxels: ti.template(), walker: ti.template(), actions: arr, state: arr,
+            status: arr, metrics: arr, counts: arr, edges: arr, edge_params: arr, voxels: arr,
+            ter_geom: arr, ter_flags: arr, ter_grid: arr):
     """Advance every unfinished robot by up to n_steps env steps with its held `actions`.
 
     With `walker` set the terrain is Walker-v0's ground and the kernel ends an episode at its goal;
@@ -479,10 +483,10 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
     # a batch of up to 512 robots on one core. With spread = CPU_SPREAD robot b owns iterations
     # b * spread ... and the others are skipped (a few ns each, against ~1e5 cycles per
     # robot-step), so every core gets robots. On CUDA spread = 1: one thread per robot.
-    for task in range(pos.shape[0] * spread):
+    for task in range(status.shape[0] * spread):
         b = task // spread
         if task % spread == 0 and status[b, DONE] == 0:
-            n, ne, nv = n_points[b], n_edges[b], n_voxels[b]
+            n, ne, nv = counts[b, 0], counts[b, 1], counts[b, 2]
             # The robot's topology, copied once per call so the substep loops index local arrays.
             EA = ti.Vector.zero(ti.i32, max_edges)
             EB = ti.Vector.zero(ti.i32, max_edges)
@@ -494,21 +498,21 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
             rigid = ti.Vector.zero(ti.i32, 4 * max_voxels)  # rigid voxels' sides, in projection order
             surface = ti.Vector.zero(ti.i32, max_voxels)  # indices of the surface voxels
             for e in range(ne):
-                EA[e], EB[e] = edge_ends[b, e, 0], edge_ends[b, e, 1]
-                EK[e], EL0[e] = edge_k[b, e], edge_l0[b, e]
+                EA[e], EB[e] = edges[b, e, 0], edges[b, e, 1]
+                EK[e], EL0[e] = edge_params[b, e, 0], edge_params[b, e, 1]
             n_surf = 0
             n_rigid = 0
             for v in range(nv):
                 for j in ti.static(range(4)):
-                    VP[v, j] = vox_points[b, v, j]
-                    VF[v, j] = vox_flags[b, v, j]
-                VRC[v, 0], VRC[v, 1] = vox_info[b, v, 0], vox_info[b, v, 1]
+                    VP[v, j] = voxels[b, v, VOX_POINTS + j]
+                    VF[v, j] = voxels[b, v, VOX_FLAGS + j]
+                VRC[v, 0], VRC[v, 1] = voxels[b, v, VOX_INFO], voxels[b, v, VOX_INFO + 1]
                 if (VF[v, 0] | VF[v, 1] | VF[v, 2] | VF[v, 3]) & 1:
                     surface[n_surf] = v
                     n_surf += 1
-                if vox_info[b, v, 2] == RIGID:
+                if voxels[b, v, VOX_INFO + 2] == RIGID:
                     for s in ti.static(range(4)):
-                        rigid[n_rigid] = vox_edges[b, v, s]
+                        rigid[n_rigid] = voxels[b, v, VOX_EDGES + s]
                         n_rigid += 1
             pair_bits = ti.Vector.zero(ti.i32, max_voxels * (max_voxels - 1) // 2)
             surface_pairs(pair_bits, surface, n_surf, VP, VRC)
@@ -531,17 +535,17 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
             box = ti.Matrix.zero(float, max_voxels, 4)
             for i in range(n):
                 for k in ti.static(range(2)):
-                    P[2 * i + k] = pos[b, i, k]
-                    V[2 * i + k] = vel[b, i, k]
-                    U[2 * i + k] = vel_true[b, i, k]
-                    Q[2 * i + k] = pos_last[b, i, k]
+                    P[2 * i + k] = state[POS, b, i, k]
+                    V[2 * i + k] = state[VEL, b, i, k]
+                    U[2 * i + k] = state[VEL_TRUE, b, i, k]
+                    Q[2 * i + k] = state[POS_LAST, b, i, k]
             for e in range(ne):  # actuator goals (spec §3.3)
-                a0 = edge_act[b, e, 0]
+                a0 = edges[b, e, 2]
                 g = EL0[e]
                 if a0 >= 0:
                     total = 0.0 + ti.min(ti.max(actions[b, a0], ACTION_MIN), ACTION_MAX)
                     count = 1
-                    a1 = edge_act[b, e, 1]
+                    a1 = edges[b, e, 3]
                     if a1 >= 0:
                         total += ti.min(ti.max(actions[b, a1], ACTION_MIN), ACTION_MAX)
                         count = 2
@@ -554,7 +558,7 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                     for _s in range(SUBSTEPS):
                         if not unstable:
                             overlaps = contacts(P, U, C, box, surface, n_surf, n, VP, VF, pair_bits, walker,
-                                                ter_corners, ter_box, ter_flags, ter_grid)
+                                                ter_geom, ter_flags, ter_grid)
                             for j in range(2 * n):
                                 P0[j] = P[j]
                                 V0[j] = V[j]
@@ -592,10 +596,10 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                     else:
                         for i in range(n):
                             for k in ti.static(range(2)):
-                                pos[b, i, k] = P[2 * i + k]
-                                vel[b, i, k] = V[2 * i + k]
-                                vel_true[b, i, k] = U[2 * i + k]
-                                pos_last[b, i, k] = Q[2 * i + k]
+                                state[POS, b, i, k] = P[2 * i + k]
+                                state[VEL, b, i, k] = V[2 * i + k]
+                                state[VEL_TRUE, b, i, k] = U[2 * i + k]
+                                state[POS_LAST, b, i, k] = Q[2 * i + k]
                         status[b, STEPS] += 1
                         after = com_x(P, n)
                         reward = after - before
@@ -610,11 +614,12 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
 
 
 @ti.kernel
-def measure_start(pos: arr, n_points: arr, metrics: arr):
+def measure_start(pos: arr, counts: arr, metrics: arr):
     """COM x at reset, summed in the same order as every later step's COM."""
     for b in range(pos.shape[0]):
         total = 0.0
-        for i in range(n_points[b]):
+        n = counts[b, 0]
+        for i in range(n):
             total += pos[b, i, 0]
-        metrics[b, COM_X] = total / n_points[b]
-        metrics[b, COM_X0] = total / n_points[b]
+        metrics[b, COM_X] = total / n
+        metrics[b, COM_X0] = total / n

@@ -69,17 +69,16 @@ class BatchSim:
         self.terrain = terrain_arrays(self.world, dev, dt)
         self.topology = pack(self.meshes, dev, dt)
         shape_p = self.topology.rest_pos.shape
-        b = self.topology.edge_k.shape[0]
+        b = len(self.meshes)
         self.n_actuators = self.topology.n_actuators.cpu().numpy()
         self.max_actuators = int(self.n_actuators.max())
 
         def zeros(*shape, dtype=dt):
             return torch.zeros(shape, device=dev, dtype=dtype)
 
-        self.pos = zeros(*shape_p)
-        self.vel = zeros(*shape_p)
-        self.vel_true = zeros(*shape_p)
-        self.pos_last = zeros(*shape_p)
+        # One array for the point state, so the kernel takes it as one argument (batch.Topology).
+        self.state = zeros(4, *shape_p)
+        self.pos, self.vel, self.vel_true, self.pos_last = self.state.unbind(0)
         # Sizes of the kernel's thread-local arrays: one compiled kernel per bounding-box size.
         rows, cols = max(m.body.shape[0] for m in self.meshes), max(m.body.shape[1] for m in self.meshes)
         self._local_sizes = local_array_sizes(rows, cols)
@@ -103,7 +102,7 @@ class BatchSim:
             self.vel_true.zero_()
             self.status.zero_()
             self.metrics.zero_()
-            kernels.measure_start(self.pos, self.topology.n_points, self.metrics)
+            kernels.measure_start(self.pos, self.topology.counts, self.metrics)
             self._start_metrics = self.metrics.clone()
             return
         m = mask.to(device=self.pos.device, dtype=torch.bool)
@@ -150,12 +149,8 @@ class BatchSim:
         t = self.topology
         spread = 1 if self.backend.arch == "cuda" else kernels.CPU_SPREAD
         g = self.terrain
-        kernels.advance(
-            n_steps, spread, *self._local_sizes, self.walker_ground, a, self.pos, self.vel, self.vel_true,
-            self.pos_last, self.status, self.metrics, t.n_points, t.n_edges, t.n_voxels, t.edge_ends,
-            t.edge_k, t.edge_l0, t.edge_act, t.vox_points, t.vox_edges, t.vox_flags, t.vox_info,
-            g.corners, g.box, g.flags, g.grid,
-        )
+        kernels.advance(n_steps, spread, *self._local_sizes, self.walker_ground, a, self.state, self.status,
+                        self.metrics, t.counts, t.edges, t.edge_params, t.voxels, g.geometry, g.flags, g.grid)
 
     def halt(self, mask: torch.Tensor) -> None:
         """End the episodes of the robots in `mask` (e.g. at the time limit): they no longer move."""

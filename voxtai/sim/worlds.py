@@ -83,10 +83,12 @@ def check_start(world: World, body: np.ndarray, name: str) -> None:
 class TerrainArrays:
     """The kernel's view of the terrain: surface voxels only, any number of objects."""
 
-    corners: torch.Tensor  # (NT, 4, 2) real: TL, TR, BR, BL, sim units
-    box: torch.Tensor  # (NT, 4) real: x_lo, y_lo, x_hi, y_hi
+    geometry: torch.Tensor  # (NT, 12) real, sim units: the corners' x, y, then the box (views below)
     flags: torch.Tensor  # (NT, 4) i32: side flags as batch.side_flags
     grid: torch.Tensor  # (rows, cols) i32: surface voxel in world cell (row = y, col = x), -1 none
+
+    corners = property(lambda t: t.geometry[:, :8].reshape(-1, 4, 2))  # (NT, 4, 2) TL, TR, BR, BL
+    box = property(lambda t: t.geometry[:, 8:])  # (NT, 4) x_lo, y_lo, x_hi, y_hi
 
 
 def terrain_arrays(world: World, device: torch.device, dtype: torch.dtype) -> TerrainArrays:
@@ -110,6 +112,6 @@ def terrain_arrays(world: World, device: torch.device, dtype: torch.dtype) -> Te
     def real(a):
         return torch.from_numpy(np.ascontiguousarray(a)).to(device=device, dtype=dtype)
 
-    return TerrainArrays(real(corners_a), real(box),
+    return TerrainArrays(real(np.concatenate([corners_a.reshape(-1, 8), box], axis=1)),
                          torch.from_numpy(np.concatenate(flags).astype(np.int32)).to(device),
                          torch.from_numpy(grid).to(device))

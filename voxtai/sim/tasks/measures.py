@@ -35,7 +35,7 @@ def orientation(p: torch.Tensor, start: torch.Tensor, n_points: torch.Tensor) ->
     reset, weighted by the reset offset's length, turned by the sign of the summed cross products
     (kernels.py, in EvoGym's summation order)."""
     out = torch.zeros(p.shape[0], dtype=p.dtype, device=p.device)
-    orientation_kernel(p.shape[1], p.contiguous(), start.contiguous(), n_points, out)
+    orientation_kernel(p.shape[1], p.contiguous(), start.contiguous(), n_points.contiguous(), out)
     return out
 
 
@@ -72,5 +72,5 @@ def span(p: torch.Tensor, mask: torch.Tensor, axis: int) -> torch.Tensor:
 def hull_area(p: torch.Tensor, n_points: torch.Tensor) -> torch.Tensor:
     """(B,) area of the convex hull of each robot's first n_points points (kernels.py)."""
     area = torch.zeros(p.shape[0], dtype=p.dtype, device=p.device)
-    hull_area_kernel(p.shape[1], p.contiguous(), n_points, area)
+    hull_area_kernel(p.shape[1], p.contiguous(), n_points.contiguous(), area)
     return area
