@@ -1,5 +1,5 @@
-"""Per-robot measures that are sequential within a robot, one Taichi thread per robot: EvoGym's
-orientation estimate and the convex-hull area.
+"""Per-robot measures that are sequential within a robot, one Taichi thread per robot: the mean
+point, EvoGym's orientation estimate and the convex-hull area.
 
 Orientation (the reward or termination of the stepping, traversal, flipping and balancing tasks):
 EvoGym's estimate compares each point's offset from the centre now and at reset. Its clamp of unit
@@ -25,6 +25,22 @@ arr = ti.types.ndarray()
 ORIENTATION_PI = 3.1415926  # the constant EvoGym's orientation uses for its 2 pi flip
 TINY_MAGNITUDE = 1e-7
 NEAR_ONE = 0.99999
+
+
+@ti.kernel
+def mean_point_kernel(serial: ti.template(), pos: arr, n_points: arr, out: arr):
+    """Plain mean of each robot's first n points, summed point by point over the padded width
+    with the padding multiplied by zero: the torch expression sum_i p_i [i < n] / n evaluated in
+    index order, to the bit, without a Python loop over points. `serial` on CPU: waking Taichi's
+    thread pool costs more (0.1-0.4 ms measured) than the whole batch's sums."""
+    ti.loop_config(serialize=serial)
+    for b in range(pos.shape[0]):
+        n = n_points[b]
+        for k in ti.static(range(2)):
+            total = pos[b, 0, k] * ti.select(0 < n, 1.0, 0.0)
+            for i in range(1, pos.shape[1]):
+                total += pos[b, i, k] * ti.select(i < n, 1.0, 0.0)
+            out[b, k] = total / ti.cast(n, float)
 
 
 @ti.func

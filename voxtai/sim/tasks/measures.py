@@ -13,20 +13,14 @@ import math
 import torch
 
 from voxtai.sim.mesh import VOXEL_SIZE
-from voxtai.sim.tasks.kernels import hull_area_kernel, orientation_kernel
+from voxtai.sim.tasks.kernels import hull_area_kernel, mean_point_kernel, orientation_kernel
 
 
-def ordered_sum(x: torch.Tensor) -> torch.Tensor:
-    """Sum over dim 1, one index after another (padding must be zero)."""
-    total = x[:, 0]
-    for i in range(1, x.shape[1]):
-        total = total + x[:, i]
-    return total
-
-
-def mean_point(p: torch.Tensor, mask: torch.Tensor, count: torch.Tensor) -> torch.Tensor:
-    """(B, 2) plain mean of the real points."""
-    return ordered_sum(p * mask[..., None]) / count[:, None]
+def mean_point(p: torch.Tensor, n_points: torch.Tensor) -> torch.Tensor:
+    """(B, 2) plain mean of each robot's first n_points points, summed in index order (kernels.py)."""
+    out = torch.zeros(p.shape[0], 2, dtype=p.dtype, device=p.device)
+    mean_point_kernel(p.device.type == "cpu", p.contiguous(), n_points.contiguous(), out)
+    return out
 
 
 def orientation(p: torch.Tensor, start: torch.Tensor, n_points: torch.Tensor) -> torch.Tensor:

@@ -51,19 +51,19 @@ class Frame:
 
     @cached_property
     def com_voxels(self) -> torch.Tensor:
-        return measures.mean_point(self.voxels, self.run.mask, self.run.count)
+        return measures.mean_point(self.voxels, self.run.n_points)
 
     @cached_property
     def com(self) -> torch.Tensor:
-        return measures.mean_point(self.voxels * VOXEL_SIZE, self.run.mask, self.run.count)
+        return measures.mean_point(self.voxels * VOXEL_SIZE, self.run.n_points)
 
     @cached_property
     def ort(self) -> torch.Tensor:
-        return measures.orientation(self.raw, self.run.start_pos, self.run.sim.topology.n_points)
+        return measures.orientation(self.raw, self.run.start_pos, self.run.n_points)
 
     @cached_property
     def area(self) -> torch.Tensor:
-        return measures.hull_area(self.voxels * VOXEL_SIZE, self.run.sim.topology.n_points)
+        return measures.hull_area(self.voxels * VOXEL_SIZE, self.run.n_points)
 
     @cached_property
     def span_x(self) -> torch.Tensor:
@@ -84,7 +84,7 @@ class TaskRun:
             raise VoxtaiError(f"the simulator was built for {sim.world.task}, not {self.task.name}")
         dev, dt = sim.backend.device, sim.backend.dtype
         n_p = sim.pos.shape[1]
-        self.count = sim.topology.n_points.to(dt)
+        self.n_points = sim.topology.n_points.contiguous()
         self.mask = torch.arange(n_p, device=dev)[None, :] < sim.topology.n_points[:, None]
         self.limit = sim.world.max_episode_steps if max_episode_steps is None else max_episode_steps
         self.sight_dist = sim.world.sight_dist or 0
@@ -198,7 +198,7 @@ class TaskRun:
         parts = []
         for term in self.task.terms:
             if term == "vel":
-                v = measures.mean_point(sim.vel / VOXEL_SIZE, self.mask, self.count)
+                v = measures.mean_point(sim.vel / VOXEL_SIZE, self.n_points)
                 parts.append(v * VOXEL_SIZE)
             elif term == "ort":
                 parts.append(frame.ort[:, None])
