@@ -12,6 +12,8 @@ import torch
 
 from voxtai.sim.mesh import Mesh
 
+VOX_POINTS, VOX_EDGES, VOX_FLAGS, VOX_INFO = 0, 4, 8, 12  # column groups of Topology.voxels
+
 
 @dataclass
 class Topology:
@@ -39,9 +41,6 @@ class Topology:
     # bit 0 surface side, bit 1 stored against the outward cycle
     vox_flags = property(lambda t: t.voxels[..., VOX_FLAGS:VOX_FLAGS + 4])
     vox_info = property(lambda t: t.voxels[..., VOX_INFO:VOX_INFO + 3])  # row, col, material
-
-
-VOX_POINTS, VOX_EDGES, VOX_FLAGS, VOX_INFO = 0, 4, 8, 12  # column groups of Topology.voxels
 
 
 def side_flags(mesh: Mesh) -> np.ndarray:
