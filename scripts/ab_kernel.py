@@ -8,7 +8,7 @@ three steps on one thread, timed by CPU time, and the ratio of each adjacent pai
 kept: the median of those ratios (variant over installed) and its quartiles. An A/A run (the
 installed file as the variant) gives a median within 1 % and quartiles of about +-4 %. It also
 says whether the two batches ended in the same state (the variant must be bit-identical). The
-variant keeps `advance`'s signature.
+variant keeps `advance`'s signature (BatchSim.step launches it).
 """
 
 import argparse
@@ -27,14 +27,10 @@ CHUNK = 3
 
 
 def stepper(module, task: str, batch: int):
+    """A bench batch whose steps launch `module`'s advance, and its step at schedule time t."""
     sim = BatchSim(bench_bodies(batch), task=task)
-
-    def step(t: int) -> None:
-        g, topo = sim.terrain, sim.topology
-        module.advance(1, module.CPU_SPREAD, *sim._local_sizes, sim.walker_ground,
-                       sim.check_actions(sine_schedule(sim, t)), sim.state, sim.status, sim.metrics,
-                       topo.counts, topo.edges, topo.edge_params, topo.voxels, g.geometry, g.flags, g.grid)
-    return sim, step
+    sim.substeps = module
+    return sim, lambda t: sim.step(sine_schedule(sim, t))
 
 
 def chunk_rate(sim: BatchSim, step, t: int) -> float:

@@ -49,6 +49,8 @@ def _require_real(values, name: str):
 
 
 class BatchSim:
+    substeps = kernels  # the module whose `advance` step() launches (scripts/ab_kernel.py swaps in a variant)
+
     def __init__(self, bodies: Sequence, names: Sequence[str] | None = None, arch: str = "cpu",
                  precision: str = "f64", task: str = "Walker-v0", fast_ground: bool = True):
         if len(bodies) == 0:
@@ -147,10 +149,11 @@ class BatchSim:
         """Hold `actions` for n_steps env steps (each 30 substeps) on every unfinished robot."""
         a = self.check_actions(actions)
         t = self.topology
-        spread = 1 if self.backend.arch == "cuda" else kernels.CPU_SPREAD
+        spread = 1 if self.backend.arch == "cuda" else self.substeps.CPU_SPREAD
         g = self.terrain
-        kernels.advance(n_steps, spread, *self._local_sizes, self.walker_ground, a, self.state, self.status,
-                        self.metrics, t.counts, t.edges, t.edge_params, t.voxels, g.geometry, g.flags, g.grid)
+        self.substeps.advance(n_steps, spread, *self._local_sizes, self.walker_ground, a, self.state, self.status,
+                              self.metrics, t.counts, t.edges, t.edge_params, t.voxels, g.geometry, g.flags,
+                              g.grid)
 
     def halt(self, mask: torch.Tensor) -> None:
         """End the episodes of the robots in `mask` (e.g. at the time limit): they no longer move."""
