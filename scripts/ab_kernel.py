@@ -1,11 +1,11 @@
-"""A/B of a modified copy of voxtai/sim/kernels.py against the installed one, in one process.
+"""A/B of a modified copy of voxtai/sim/kernels.py against the installed one (or another copy), in one process.
 
-    python scripts/ab_kernel.py VARIANT.py [--task Balancer-v0] [--batch 128] [--pairs 40]
+    python scripts/ab_kernel.py VARIANT.py [--base OTHER.py] [--task Balancer-v0] [--batch 128] [--pairs 40]
 
 Kernel changes of a few percent drown in this kind of VM's drift (15-40 % between runs minutes
 apart), so both kernels advance their own copy of the same bench batch in alternating chunks of
 three steps on one thread, timed by CPU time, and the ratio of each adjacent pair of chunks is
-kept: the median of those ratios (variant over installed) and its quartiles. An A/A run (the
+kept: the median of those ratios (variant over base) and its quartiles. An A/A run (the
 installed file as the variant) gives a median within 1 % and quartiles of about +-4 %. It also
 says whether the two batches ended in the same state (the variant must be bit-identical). The
 variant keeps `advance`'s signature (BatchSim.step launches it).
@@ -33,6 +33,13 @@ def stepper(module, task: str, batch: int):
     return sim, lambda t: sim.step(sine_schedule(sim, t))
 
 
+def load_kernels(path: str, name: str):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def chunk_rate(sim: BatchSim, step, t: int) -> float:
     done = int(sim.steps.sum())
     start = time.process_time()
@@ -44,15 +51,15 @@ def chunk_rate(sim: BatchSim, step, t: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("variant", help="a modified copy of voxtai/sim/kernels.py")
+    parser.add_argument("--base", help="compare against this modified copy instead of the installed kernel")
     parser.add_argument("--task", default="Balancer-v0")
     parser.add_argument("--batch", type=int, default=128)
     parser.add_argument("--pairs", type=int, default=40, help="chunk pairs timed")
     args = parser.parse_args()
-    spec = importlib.util.spec_from_file_location("kernels_variant", args.variant)
-    variant = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(variant)
+    variant = load_kernels(args.variant, "kernels_variant")
+    installed = kernels if args.base is None else load_kernels(args.base, "kernels_base")
 
-    base, base_step = stepper(kernels, args.task, args.batch)
+    base, base_step = stepper(installed, args.task, args.batch)
     other, other_step = stepper(variant, args.task, args.batch)
     base_step(0)  # compile (or load) both before timing
     other_step(0)
@@ -71,9 +78,9 @@ def main() -> None:
         best_base, best_other = max(best_base, r_base), max(best_other, r_other)
     q1, _, q3 = statistics.quantiles(ratios, n=4)
     same = bool((base.state == other.state).all()) and bool((base.status == other.status).all())
-    print(f"{args.task}, batch {args.batch}, {len(ratios)} pairs: variant / installed median "
+    print(f"{args.task}, batch {args.batch}, {len(ratios)} pairs: variant / base median "
           f"{statistics.median(ratios):.3f} (quartiles {q1:.3f}-{q3:.3f}); best robot-steps/s "
-          f"installed {best_base:,.0f}, variant {best_other:,.0f}; same final state: {same}")
+          f"base {best_base:,.0f}, variant {best_other:,.0f}; same final state: {same}")
 
 
 if __name__ == "__main__":

@@ -46,6 +46,21 @@ def test_terrain_arrays_index_surface_voxels():
     np.testing.assert_allclose(box[:, 1], rows * VOXEL_SIZE, atol=1e-12)
 
 
+def test_terrain_cell_counts_are_a_summed_area_table():
+    # the kernel skips a robot voxel's terrain scan when these counts say its cells are empty
+    for task in ("Climber-v2", "ObstacleTraverser-v1"):
+        cells = terrain_arrays(load_world(task), torch.device("cpu"), torch.float64).cells.numpy()
+        occupied = cells[0, :-1, :-1] >= 0
+        rng = np.random.default_rng(0)
+        for _ in range(200):
+            r_lo, r_hi = sorted(rng.integers(0, occupied.shape[0], 2))
+            c_lo, c_hi = sorted(rng.integers(0, occupied.shape[1], 2))
+            s = cells[1]
+            count = s[r_hi + 1, c_hi + 1] - s[r_lo, c_hi + 1] - s[r_hi + 1, c_lo] + s[r_lo, c_lo]
+            assert count == occupied[r_lo:r_hi + 1, c_lo:c_hi + 1].sum()
+        assert (cells[0, -1] == -1).all() and (cells[0, :, -1] == -1).all()
+
+
 def test_unknown_task_lists_the_known_ones():
     with pytest.raises(VoxtaiError, match="known tasks: Walker-v0, UpStepper-v0"):
         load_world("Walker-v9")

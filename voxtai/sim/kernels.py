@@ -22,7 +22,8 @@ say what is real):
           surface, bit 1 stored against the outward cycle); row, col, material
   robots  (B, 4) i32 status [done, steps, unstable, goal]; (B, 4) real metrics
           [com_x, com_x at reset, last reward, reward sum]; (B, NA) actions
-  terrain (NT, 12) corners and box, (NT, 4) i32 side flags, (rows, cols) i32 cell grid (worlds.py)
+  terrain (NT, 12) corners and box, (NT, 4) i32 side flags, (2, rows + 1, cols + 1) i32 cells:
+          each cell's surface voxel and the grid's summed-area counts (worlds.TerrainArrays)
 """
 
 import taichi as ti
@@ -55,6 +56,7 @@ ACTION_MIN, ACTION_MAX = 0.6, 1.6
 CPU_SPREAD = 512  # see advance()
 FAR_PAIR = 256  # see surface_pairs()
 CELL_SLACK = 1e-6  # cells; see contacts()
+LIMIT_MARGIN = 1e-5  # relative, on squared lengths; see edge_limits()
 
 # Rows of the point state; robot status and metric columns.
 POS, VEL, VEL_TRUE, POS_LAST = range(4)
@@ -275,7 +277,7 @@ def surface_pairs(pair_bits: tmpl, surface: tmpl, n_surf, VP: tmpl, VRC: tmpl):
 
 @ti.func
 def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP: tmpl, VF: tmpl,
-             pair_bits: tmpl, walker: tmpl, ter_geom: tmpl, ter_flags: tmpl, ter_grid: tmpl):
+             pair_bits: tmpl, walker: tmpl, ter_geom: tmpl, ter_flags: tmpl, ter_cells: tmpl):
     """Contact forces C from P and vel_true U; returns the instability count (spec §3.6, §4).
 
     As in EvoGym, a touching pair of robot surface voxels contributes R(X->Y) and R(Y->X) twice
@@ -328,11 +330,16 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
             lo = x_lo / H - (1.0 + CELL_SLACK)
             hi = x_hi / H + CELL_SLACK
             g_lo = ti.max(ti.cast(ti.ceil(lo[0]), ti.i32), 0)
-            g_hi = ti.min(ti.cast(ti.floor(hi[0]), ti.i32), ter_grid.shape[1] - 1)
+            g_hi = ti.min(ti.cast(ti.floor(hi[0]), ti.i32), ter_cells.shape[2] - 2)
             r_lo = ti.max(ti.cast(ti.ceil(lo[1]), ti.i32), 0)
-            r_hi = ti.min(ti.cast(ti.floor(hi[1]), ti.i32), ter_grid.shape[0] - 1)
+            r_hi = ti.min(ti.cast(ti.floor(hi[1]), ti.i32), ter_cells.shape[1] - 2)
             n_rows = ti.max(r_hi - r_lo + 1, 0)
             n_terrain = ti.max(g_hi - g_lo + 1, 0) * n_rows
+            if n_terrain > 0:  # most voxels have no terrain voxel in those cells: skip the scan
+                found = (ter_cells[1, r_hi + 1, g_hi + 1] - ter_cells[1, r_lo, g_hi + 1]
+                         - ter_cells[1, r_hi + 1, g_lo] + ter_cells[1, r_lo, g_lo])
+                if found == 0:
+                    n_terrain = 0
         # Robot pairs once (X < Y), then terrain; one loop keeps one inlined copy of penetrate().
         for iy in range(ix + 1, n_surf + n_terrain):
             touching = False
@@ -365,7 +372,7 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
                     y_hi = ti.Vector([yc[1, 0], yc[0, 1]])
             else:
                 cell = iy - n_surf
-                t = ter_grid[r_lo + cell % n_rows, g_lo + cell // n_rows]
+                t = ter_cells[0, r_lo + cell % n_rows, g_lo + cell // n_rows]
                 if t >= 0:
                     y_lo = ti.Vector([ter_geom[t, 8], ter_geom[t, 9]])
                     y_hi = ti.Vector([ter_geom[t, 10], ter_geom[t, 11]])
@@ -438,21 +445,36 @@ def limit_correction(P: tmpl, ia, ib, l0, lo: ti.template(), hi: ti.template(), 
 
 
 @ti.func
-def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, ne, EA: tmpl, EB: tmpl, EL0: tmpl, rigid: tmpl, n_rigid):
+def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, hits: tmpl, ne, EA: tmpl, EB: tmpl, EL0: tmpl, lo2: tmpl,
+                hi2: tmpl, rigid: tmpl, n_rigid):
     """Position projection (spec §3.5): +-25 % on all edges (Jacobi), then +-3 % on the rigid
-    voxels' sides (Gauss-Seidel, voxel by voxel, sides top, right, bottom, left)."""
+    voxels' sides (Gauss-Seidel, voxel by voxel, sides top, right, bottom, left).
+
+    Only a few edges per robot are at their +-25 % limit at a time. The others' corrections are
+    exactly zero, and adding a zero leaves a position as it is (x + 0.0 differs from x only for
+    x = -0.0, and no position is -0.0: a sum is -0.0 only if both its terms are). So a test of
+    the squared length against bounds widened by LIMIT_MARGIN, far beyond the test's round-off in
+    either precision (lo2, hi2), lists the edges that may be out, in edge order, and only those
+    pay the square root and divisions and move their points."""
+    n_hits = 0
     for e in range(ne):
+        u = point(P, EA[e]) - point(P, EB[e])
+        q = u[0] * u[0] + u[1] * u[1]
+        hits[n_hits] = e
+        n_hits += ti.select(q > hi2[e] or q < lo2[e], 1, 0)
+    for k in range(n_hits):
+        e = hits[k]
         c = limit_correction(P, EA[e], EB[e], EL0[e], 0.75, 1.25, True)
-        CX[e] = c[0]
-        CY[e] = c[1]
-    for e in range(ne):
-        ia = EA[e]
-        P[2 * ia] -= CX[e] * 0.8
-        P[2 * ia + 1] -= CY[e] * 0.8
-    for e in range(ne):
-        ib = EB[e]
-        P[2 * ib] += CX[e] * 0.8
-        P[2 * ib + 1] += CY[e] * 0.8
+        CX[k] = c[0]
+        CY[k] = c[1]
+    for k in range(n_hits):
+        ia = EA[hits[k]]
+        P[2 * ia] -= CX[k] * 0.8
+        P[2 * ia + 1] -= CY[k] * 0.8
+    for k in range(n_hits):
+        ib = EB[hits[k]]
+        P[2 * ib] += CX[k] * 0.8
+        P[2 * ib + 1] += CY[k] * 0.8
     for j in range(n_rigid):
         e = rigid[j]
         ia, ib = EA[e], EB[e]
@@ -473,7 +495,7 @@ def com_x(P: tmpl, n):
 def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
             max_edges: ti.template(), max_voxels: ti.template(), walker: ti.template(), actions: arr, state: arr,
             status: arr, metrics: arr, counts: arr, edges: arr, edge_params: arr, voxels: arr,
-            ter_geom: arr, ter_flags: arr, ter_grid: arr):
+            ter_geom: arr, ter_flags: arr, ter_cells: arr):
     """Advance every unfinished robot by up to n_steps env steps with its held `actions`.
 
     With `walker` set the terrain is Walker-v0's ground and the kernel ends an episode at its goal;
@@ -497,9 +519,14 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
             VRC = ti.Matrix.zero(ti.i32, max_voxels, 2)
             rigid = ti.Vector.zero(ti.i32, 4 * max_voxels)  # rigid voxels' sides, in projection order
             surface = ti.Vector.zero(ti.i32, max_voxels)  # indices of the surface voxels
+            LO2 = ti.Vector.zero(float, max_edges)  # squared-length bounds, see edge_limits
+            HI2 = ti.Vector.zero(float, max_edges)
+            hits = ti.Vector.zero(ti.i32, max_edges)
             for e in range(ne):
                 EA[e], EB[e] = edges[b, e, 0], edges[b, e, 1]
                 EK[e], EL0[e] = edge_params[b, e, 0], edge_params[b, e, 1]
+                LO2[e] = EL0[e] * EL0[e] * (0.75 * 0.75 * (1.0 + LIMIT_MARGIN))
+                HI2[e] = EL0[e] * EL0[e] * (1.25 * 1.25 * (1.0 - LIMIT_MARGIN))
             n_surf = 0
             n_rigid = 0
             for v in range(nv):
@@ -558,7 +585,7 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                     for _s in range(SUBSTEPS):
                         if not unstable:
                             overlaps = contacts(P, U, C, box, surface, n_surf, n, VP, VF, pair_bits, walker,
-                                                ter_geom, ter_flags, ter_grid)
+                                                ter_geom, ter_flags, ter_cells)
                             for j in range(2 * n):
                                 P0[j] = P[j]
                                 V0[j] = V[j]
@@ -583,7 +610,7 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
                             for j in range(2 * n):
                                 P[j] = P0[j] + AP[j] / 6.0
                                 V[j] = V0[j] + AV[j] / 6.0
-                            edge_limits(P, EX, EY, ne, EA, EB, EL0, rigid, n_rigid)
+                            edge_limits(P, EX, EY, hits, ne, EA, EB, EL0, LO2, HI2, rigid, n_rigid)
                             for j in range(2 * n):
                                 U[j] = (P[j] - Q[j]) / DT
                                 Q[j] = P[j]

@@ -153,7 +153,7 @@ class BatchSim:
         g = self.terrain
         self.substeps.advance(n_steps, spread, *self._local_sizes, self.walker_ground, a, self.state, self.status,
                               self.metrics, t.counts, t.edges, t.edge_params, t.voxels, g.geometry, g.flags,
-                              g.grid)
+                              g.cells)
 
     def halt(self, mask: torch.Tensor) -> None:
         """End the episodes of the robots in `mask` (e.g. at the time limit): they no longer move."""

@@ -85,10 +85,15 @@ class TerrainArrays:
 
     geometry: torch.Tensor  # (NT, 12) real, sim units: the corners' x, y, then the box (views below)
     flags: torch.Tensor  # (NT, 4) i32: side flags as batch.side_flags
-    grid: torch.Tensor  # (rows, cols) i32: surface voxel in world cell (row = y, col = x), -1 none
+    # (2, rows + 1, cols + 1) i32: [0, r, c] the surface voxel in world cell (r, c) (row = y,
+    # col = x), -1 none and in the extra row and column; [1, r, c] the summed-area table, how many
+    # surface voxels lie in rows < r and cols < c, which tells the kernel in four reads that the
+    # cells around a robot voxel hold none (most do not) and need not be scanned.
+    cells: torch.Tensor
 
     corners = property(lambda t: t.geometry[:, :8].reshape(-1, 4, 2))  # (NT, 4, 2) TL, TR, BR, BL
     box = property(lambda t: t.geometry[:, 8:])  # (NT, 4) x_lo, y_lo, x_hi, y_hi
+    grid = property(lambda t: t.cells[0, :-1, :-1])  # (rows, cols) surface voxel per cell, -1 none
 
 
 def terrain_arrays(world: World, device: torch.device, dtype: torch.dtype) -> TerrainArrays:
@@ -103,10 +108,13 @@ def terrain_arrays(world: World, device: torch.device, dtype: torch.dtype) -> Te
         cells.append(np.stack([t.cell[1] + rows - 1 - r, t.cell[0] + c], axis=1))
     corners_a = np.concatenate(corners)
     cells_a = np.concatenate(cells)
-    grid = np.full(tuple(cells_a.max(axis=0) + 1), -1, dtype=np.int32)
+    n_rows, n_cols = cells_a.max(axis=0) + 1
+    table = np.full((2, n_rows + 1, n_cols + 1), -1, dtype=np.int32)
     if len(np.unique(cells_a, axis=0)) != len(cells_a):
         raise VoxtaiError(f"{world.task}: two terrain voxels share a cell")
-    grid[cells_a[:, 0], cells_a[:, 1]] = np.arange(len(cells_a), dtype=np.int32)
+    table[0, cells_a[:, 0], cells_a[:, 1]] = np.arange(len(cells_a), dtype=np.int32)
+    table[1] = 0
+    table[1, 1:, 1:] = (table[0, :-1, :-1] >= 0).cumsum(axis=0).cumsum(axis=1)
     box = np.concatenate([corners_a.min(axis=1), corners_a.max(axis=1)], axis=1)
 
     def real(a):
@@ -114,4 +122,4 @@ def terrain_arrays(world: World, device: torch.device, dtype: torch.dtype) -> Te
 
     return TerrainArrays(real(np.concatenate([corners_a.reshape(-1, 8), box], axis=1)),
                          torch.from_numpy(np.concatenate(flags).astype(np.int32)).to(device),
-                         torch.from_numpy(grid).to(device))
+                         torch.from_numpy(table).to(device))
