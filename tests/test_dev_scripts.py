@@ -1,9 +1,13 @@
-"""The developer benchmarks in scripts/ still run against the current kernel's interface."""
+"""The developer tools in scripts/ (benchmarks, A/B, profiler) still run against the current kernel."""
 
+import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,3 +31,36 @@ def test_bench_divider_times_three_loops():
     times = [float(t) for t in re.findall(r"([0-9.]+) ns per edge", out)]
     assert len(times) == 3 and all(t > 0 for t in times)
     assert "worm: 47 edges" in out
+
+
+def test_ab_kernel_against_another_copy_as_base(tmp_path):
+    base = tmp_path / "base_kernels.py"
+    base.write_text((ROOT / "voxtai/sim/kernels.py").read_text())
+    out = run_script("scripts/ab_kernel.py", "voxtai/sim/kernels.py", "--base", str(base), "--task", "UpStepper-v0",
+                     "--batch", "4", "--pairs", "3")
+    assert "UpStepper-v0, batch 4, 3 pairs" in out and "same final state: True" in out
+
+
+def can_profile() -> bool:
+    """perf may sample (a software event) and gdb may attach to another process."""
+    if not (shutil.which("perf") and shutil.which("gdb")):
+        return False
+    try:
+        scope = int(Path("/proc/sys/kernel/yama/ptrace_scope").read_text())
+    except (OSError, ValueError):
+        scope = 0
+    if scope > 0 and os.geteuid() != 0:
+        return False
+    probe = subprocess.run(["perf", "record", "-q", "-e", "cpu-clock", "-o", os.devnull, "--", "true"],
+                           capture_output=True)
+    return probe.returncode == 0
+
+
+@pytest.mark.skipif(not can_profile(), reason="needs perf sampling and gdb attach rights")
+def test_profile_kernel_finds_the_substep_loop(tmp_path):
+    out = run_script("scripts/profile_kernel.py", "--task", "Walker-v0", "--batch", "8", "--seconds", "2", "--top",
+                     "3", "--out", str(tmp_path / "annotated.txt"))
+    shares = [float(s) for s in re.findall(r"^\s*([0-9.]+) %", out, flags=re.M)]
+    assert len(shares) == 3 and shares[0] > 50  # the loop over substeps holds most of the kernel's time
+    annotated = (tmp_path / "annotated.txt").read_text().splitlines()
+    assert sum(int(line.split()[0]) for line in annotated) > 0
