@@ -75,8 +75,13 @@ def rot90(u):
 
 
 @ti.func
+def squared_length(u):
+    return u[0] * u[0] + u[1] * u[1]
+
+
+@ti.func
 def length(u):
-    return ti.sqrt(u[0] * u[0] + u[1] * u[1])
+    return ti.sqrt(squared_length(u))
 
 
 @ti.func
@@ -458,8 +463,7 @@ def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, hits: tmpl, ne, EA: tmpl, EB: tmpl,
     pay the square root and divisions and move their points."""
     n_hits = 0
     for e in range(ne):
-        u = point(P, EA[e]) - point(P, EB[e])
-        q = u[0] * u[0] + u[1] * u[1]
+        q = squared_length(point(P, EA[e]) - point(P, EB[e]))
         hits[n_hits] = e
         n_hits += ti.select(q > hi2[e] or q < lo2[e], 1, 0)
     for k in range(n_hits):
