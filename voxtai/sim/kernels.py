@@ -54,6 +54,9 @@ GOAL_BONUS = 1.0
 ACTION_MIN, ACTION_MAX = 0.6, 1.6
 
 CPU_SPREAD = 512  # see advance()
+# One robot-step's work on one CPU core, at the least: the bench mix takes 20-30 us in f32 and
+# 45-60 us in f64 on the README's VM. It decides which launches are too small for the thread pool.
+ROBOT_STEP_CPU_S = 20e-6
 FAR_PAIR = 256  # see surface_pairs()
 CELL_SLACK = 1e-6  # cells; see contacts()
 LIMIT_MARGIN = 1e-5  # relative, on squared lengths; see edge_limits()
@@ -496,7 +499,7 @@ def com_x(P: tmpl, n):
 
 
 @ti.kernel
-def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
+def advance(n_steps: ti.i32, spread: ti.template(), serial: ti.template(), max_points: ti.template(),
             max_edges: ti.template(), max_voxels: ti.template(), walker: ti.template(), actions: arr, state: arr,
             status: arr, metrics: arr, counts: arr, edges: arr, edge_params: arr, voxels: arr,
             ter_geom: arr, ter_flags: arr, ter_cells: arr):
@@ -508,7 +511,9 @@ def advance(n_steps: ti.i32, spread: ti.template(), max_points: ti.template(),
     # Taichi's CPU backend hands each thread at least 512 consecutive iterations, which would put
     # a batch of up to 512 robots on one core. With spread = CPU_SPREAD robot b owns iterations
     # b * spread ... and the others are skipped (a few ns each, against ~1e5 cycles per
-    # robot-step), so every core gets robots. On CUDA spread = 1: one thread per robot.
+    # robot-step), so every core gets robots. On CUDA spread = 1: one thread per robot. A small
+    # batch runs `serial` on the calling thread (threads.py), with spread = 1.
+    ti.loop_config(serialize=serial)
     for task in range(status.shape[0] * spread):
         b = task // spread
         if task % spread == 0 and status[b, DONE] == 0:

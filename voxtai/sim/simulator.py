@@ -21,6 +21,7 @@ from voxtai.sim.backend import Backend, use_backend
 from voxtai.sim.batch import pack
 from voxtai.errors import VoxtaiError
 from voxtai.sim.mesh import VOXEL_SIZE, build_mesh
+from voxtai.sim.threads import serial_pays
 from voxtai.sim.worlds import check_start, load_world, terrain_arrays
 
 MAX_BATCH = 1 << 17  # robots per simulator batch: about 5 GB of state and controllers at the most
@@ -149,9 +150,10 @@ class BatchSim:
         """Hold `actions` for n_steps env steps (each 30 substeps) on every unfinished robot."""
         a = self.check_actions(actions)
         t = self.topology
-        spread = 1 if self.backend.arch == "cuda" else self.substeps.CPU_SPREAD
+        serial = self.backend.arch == "cpu" and serial_pays(self.batch_size * n_steps * kernels.ROBOT_STEP_CPU_S)
+        spread = 1 if self.backend.arch == "cuda" or serial else self.substeps.CPU_SPREAD
         g = self.terrain
-        self.substeps.advance(n_steps, spread, *self._local_sizes, self.walker_ground, a, self.state, self.status,
+        self.substeps.advance(n_steps, spread, serial, *self._local_sizes, self.walker_ground, a, self.state, self.status,
                               self.metrics, t.counts, t.edges, t.edge_params, t.voxels, g.geometry, g.flags,
                               g.cells)
 

@@ -87,7 +87,8 @@ def offset(m: ti.template(), b, i, c):
 
 
 @ti.kernel
-def orientation_kernel(max_points: ti.template(), pos: arr, start: arr, n_points: arr, out: arr):
+def orientation_kernel(serial: ti.template(), max_points: ti.template(), pos: arr, start: arr, n_points: arr, out: arr):
+    ti.loop_config(serialize=serial)
     for b in range(pos.shape[0]):
         n = n_points[b]
         c_new = centre(pos, b, n)
@@ -118,7 +119,8 @@ def turn(o, a, b):
 
 
 @ti.kernel
-def hull_area_kernel(max_points: ti.template(), pos: arr, n_points: arr, area: arr):
+def hull_area_kernel(serial: ti.template(), max_points: ti.template(), pos: arr, n_points: arr, area: arr):
+    ti.loop_config(serialize=serial)
     for b in range(pos.shape[0]):
         xs = ti.Vector.zero(float, max_points)
         ys = ti.Vector.zero(float, max_points)

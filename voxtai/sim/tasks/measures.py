@@ -14,12 +14,21 @@ import torch
 
 from voxtai.sim.mesh import VOXEL_SIZE
 from voxtai.sim.tasks.kernels import hull_area_kernel, mean_point_kernel, orientation_kernel
+from voxtai.sim.threads import serial_pays
+
+# Each measure's work per robot on one CPU core, at the least (README's VM, 36-point padding),
+# which decides whether a batch's launch is worth Taichi's thread pool (threads.py).
+MEAN_POINT_S, ORIENTATION_S, HULL_AREA_S = 0.07e-6, 0.4e-6, 0.3e-6
+
+
+def _serial(p: torch.Tensor, per_robot_s: float) -> bool:
+    return p.device.type == "cpu" and serial_pays(p.shape[0] * per_robot_s)
 
 
 def mean_point(p: torch.Tensor, n_points: torch.Tensor) -> torch.Tensor:
     """(B, 2) plain mean of each robot's first n_points points, summed in index order (kernels.py)."""
     out = torch.zeros(p.shape[0], 2, dtype=p.dtype, device=p.device)
-    mean_point_kernel(p.device.type == "cpu", p.contiguous(), n_points.contiguous(), out)
+    mean_point_kernel(_serial(p, MEAN_POINT_S), p.contiguous(), n_points.contiguous(), out)
     return out
 
 
@@ -29,7 +38,7 @@ def orientation(p: torch.Tensor, start: torch.Tensor, n_points: torch.Tensor) ->
     reset, weighted by the reset offset's length, turned by the sign of the summed cross products
     (kernels.py, in EvoGym's summation order)."""
     out = torch.zeros(p.shape[0], dtype=p.dtype, device=p.device)
-    orientation_kernel(p.shape[1], p.contiguous(), start.contiguous(), n_points.contiguous(), out)
+    orientation_kernel(_serial(p, ORIENTATION_S), p.shape[1], p.contiguous(), start.contiguous(), n_points.contiguous(), out)
     return out
 
 
@@ -66,5 +75,5 @@ def span(p: torch.Tensor, mask: torch.Tensor, axis: int) -> torch.Tensor:
 def hull_area(p: torch.Tensor, n_points: torch.Tensor) -> torch.Tensor:
     """(B,) area of the convex hull of each robot's first n_points points (kernels.py)."""
     area = torch.zeros(p.shape[0], dtype=p.dtype, device=p.device)
-    hull_area_kernel(p.shape[1], p.contiguous(), n_points.contiguous(), area)
+    hull_area_kernel(_serial(p, HULL_AREA_S), p.shape[1], p.contiguous(), n_points.contiguous(), area)
     return area
