@@ -327,28 +327,27 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
         n_terrain = 0
         r_lo = 0
         n_rows = 0
-        # Index ranges are clamped and compared as floats, and cast only once they lie within the
-        # grid: a box that has run off to huge, infinite or NaN coordinates gives no range instead
-        # of an integer overflow and reads outside the tables.
+        # Index ranges are clamped as floats before the cast to integers: a box that has run off to
+        # huge, infinite or NaN coordinates then gives an empty range, not an integer overflow
+        # (a range of 2^31 voxels) or reads outside the terrain tables.
         if ti.static(walker):
-            f_lo = ti.max(ti.floor(x_lo[0] / H) - 1.0, 0.0)
-            f_hi = ti.min(ti.floor(x_hi[0] / H) + 1.0, GROUND_VOXELS - 1.0)
-            if x_lo[1] <= H and f_lo <= f_hi:
-                g_lo = ti.cast(f_lo, ti.i32)
-                n_terrain = ti.cast(f_hi, ti.i32) - g_lo + 1
+            track = ti.min(ti.max(ti.Vector([x_lo[0], x_hi[0]]) / H, -2.0), GROUND_VOXELS + 2.0)
+            g_lo = ti.max(ti.cast(ti.floor(track[0]), ti.i32) - 1, 0)
+            g_hi = ti.min(ti.cast(ti.floor(track[1]), ti.i32) + 1, GROUND_VOXELS - 1)
+            if x_lo[1] <= H:
+                n_terrain = ti.max(g_hi - g_lo + 1, 0)
         else:
             # Cell (r, c) spans [c h, (c + 1) h] x [r h, (r + 1) h] up to round-off, so only cells
             # with x_lo / h - 1 <= c <= x_hi / h can touch the box; CELL_SLACK covers the round-off.
-            lo = ti.max(ti.ceil(x_lo / H - (1.0 + CELL_SLACK)), 0.0)
-            hi = ti.min(ti.floor(x_hi / H + CELL_SLACK),
-                        ti.Vector([ter_cells.shape[2] - 2.0, ter_cells.shape[1] - 2.0]))
-            g_hi = 0
-            r_hi = 0
-            if lo[0] <= hi[0] and lo[1] <= hi[1]:
-                g_lo, g_hi = ti.cast(lo[0], ti.i32), ti.cast(hi[0], ti.i32)
-                r_lo, r_hi = ti.cast(lo[1], ti.i32), ti.cast(hi[1], ti.i32)
-                n_rows = r_hi - r_lo + 1
-                n_terrain = (g_hi - g_lo + 1) * n_rows
+            grid = ti.Vector([ter_cells.shape[2] + 2.0, ter_cells.shape[1] + 2.0])
+            lo = ti.min(ti.max(x_lo / H - (1.0 + CELL_SLACK), -2.0), grid)
+            hi = ti.min(ti.max(x_hi / H + CELL_SLACK, -2.0), grid)
+            g_lo = ti.max(ti.cast(ti.ceil(lo[0]), ti.i32), 0)
+            g_hi = ti.min(ti.cast(ti.floor(hi[0]), ti.i32), ter_cells.shape[2] - 2)
+            r_lo = ti.max(ti.cast(ti.ceil(lo[1]), ti.i32), 0)
+            r_hi = ti.min(ti.cast(ti.floor(hi[1]), ti.i32), ter_cells.shape[1] - 2)
+            n_rows = ti.max(r_hi - r_lo + 1, 0)
+            n_terrain = ti.max(g_hi - g_lo + 1, 0) * n_rows
             if n_terrain > 0:  # most voxels have no terrain voxel in those cells: skip the scan
                 found = (ter_cells[1, r_hi + 1, g_hi + 1] - ter_cells[1, r_lo, g_hi + 1]
                          - ter_cells[1, r_hi + 1, g_lo] + ter_cells[1, r_lo, g_lo])
