@@ -30,6 +30,15 @@ def test_bench_small_run_reports_a_rate():
     assert rate > 0
 
 
+def test_episodes_bench_times_the_episodes_and_their_bridge():
+    from voxtai.bench import run_episodes_bench
+
+    r = run_episodes_bench(3, "global", "f64", "cpu", steps=12)
+    assert r.batch == 3 and r.controller == "global" and r.seconds > 0
+    assert 0 < r.robot_steps_per_s <= 3 * 12 / r.seconds + 1e-6  # at most every robot, every step
+    assert 0 < r.bridge_share < 1
+
+
 def test_bench_against_a_python_without_evogym_fails_in_one_line():
     result = CliRunner().invoke(app, ["bench", "--batch", "2", "--steps", "1", "--precision", "f64",
                                       "--vs-evogym", sys.executable, "--evogym-bodies", "1",
