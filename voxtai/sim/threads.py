@@ -54,7 +54,7 @@ def _launch_s(serial: bool, out: torch.Tensor) -> float:
 def pool_cost_s() -> float:
     """Extra seconds of a parallel launch over a serial one with the same small work (two
     iterations, which the pool gives one thread, as it does a small batch of robots): the lower
-    of two serial-block / parallel-block comparisons (0.17-0.25 ms on the README's VM, where a
+    of two serial-block / parallel-block comparisons (0.17-0.4 ms on the README's VM, where a
     one-robot step's launch costs 0.46 ms more in parallel than serially)."""
     out = torch.zeros(2, dtype=torch.float64)
     for serial in (True, False):

@@ -31,8 +31,8 @@ NEAR_ONE = 0.99999
 def mean_point_kernel(serial: ti.template(), pos: arr, n_points: arr, out: arr):
     """Plain mean of each robot's first n points, summed point by point over the padded width
     with the padding multiplied by zero: the torch expression sum_i p_i [i < n] / n evaluated in
-    index order, to the bit, without a Python loop over points. `serial` on CPU: waking Taichi's
-    thread pool costs more (0.1-0.4 ms measured) than the whole batch's sums."""
+    index order, to the bit, without a Python loop over points. `serial`: on the calling thread,
+    for batches too small to pay for Taichi's thread pool (threads.py), as in the kernels below."""
     ti.loop_config(serialize=serial)
     for b in range(pos.shape[0]):
         n = n_points[b]
