@@ -55,3 +55,18 @@ def test_controller_mutation_is_gaussian_with_sigma_0_1():
     child = mutate_controllers(genomes, torch.Generator().manual_seed(0))
     assert abs(float(child.std()) - 0.1) < 0.002 and abs(float(child.mean())) < 0.002
     assert torch.equal(child, mutate_controllers(genomes, torch.Generator().manual_seed(0)))
+
+
+def test_connectivity_agrees_with_scipy_labelling_on_random_grids():
+    from scipy import ndimage
+
+    rng = np.random.default_rng(5)
+    four = ndimage.generate_binary_structure(2, 1)
+    seen = set()
+    for rows, cols, p in [(5, 5, 0.3), (5, 5, 0.5), (5, 5, 0.8), (1, 1, 0.5), (3, 7, 0.6), (8, 2, 0.7)]:
+        for _ in range(500):
+            grid = rng.integers(1, 5, (rows, cols)) * (rng.random((rows, cols)) < p)
+            _, components = ndimage.label(grid != 0, structure=four)
+            assert is_connected(grid) == (components == 1), grid
+            seen.add(components == 1)
+    assert seen == {True, False}

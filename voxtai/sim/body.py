@@ -7,6 +7,7 @@ A body is an integer matrix, row 0 at the top, with materials 0 (empty), 1 (rigi
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -57,21 +58,32 @@ def named_body(name: str) -> np.ndarray:
     return np.array(NAMED_BODIES[name], dtype=np.int64)
 
 
+@functools.cache
+def _column_bits(rows: int, cols: int) -> tuple[int, int]:
+    """Bit masks of a rows x cols grid's first and last column (cell r, c is bit r * cols + c)."""
+    first = sum(1 << (r * cols) for r in range(rows))
+    return first, first << (cols - 1)
+
+
 def is_connected(body: np.ndarray) -> bool:
-    """True when the non-empty cells form one 4-connected component (and there is at least one)."""
-    filled = np.argwhere(body != EMPTY)
-    if len(filled) == 0:
+    """True when the non-empty cells form one 4-connected component (and there is at least one).
+
+    The cells are bits of one integer and the component grows by shifts (a bit flood fill), a
+    few times faster than a search over cells: the mutation operator asks this for every
+    changed cell it tries."""
+    filled = np.asarray(body) != EMPTY
+    rows, cols = filled.shape
+    cells = int.from_bytes(np.packbits(filled.ravel(), bitorder="little").tobytes(), "little")
+    if cells == 0:
         return False
-    seen = {tuple(filled[0])}
-    stack = [tuple(filled[0])]
-    rows, cols = body.shape
-    while stack:
-        r, c = stack.pop()
-        for nr, nc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
-            if 0 <= nr < rows and 0 <= nc < cols and body[nr, nc] != EMPTY and (nr, nc) not in seen:
-                seen.add((nr, nc))
-                stack.append((nr, nc))
-    return len(seen) == len(filled)
+    first, last = _column_bits(rows, cols)
+    reached = cells & -cells  # the first filled cell
+    while True:
+        grown = cells & (reached | ((reached << 1) & ~first) | ((reached >> 1) & ~last)
+                         | (reached << cols) | (reached >> cols))
+        if grown == reached:
+            return reached == cells
+        reached = grown
 
 
 def validate_body(body, name: str = "body", shape: tuple[int, int] | None = None) -> np.ndarray:
