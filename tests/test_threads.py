@@ -18,7 +18,7 @@ def test_serial_and_pool_launches_agree_to_the_bit(task, monkeypatch):
     runs = {}
     for serial in (True, False):
         for module in (simulator, measures):
-            monkeypatch.setattr(module, "serial_pays", lambda work_s, s=serial: s)
+            monkeypatch.setattr(module, "serial_pays", lambda work_s, device, s=serial: s)
         sim = BatchSim(bench_bodies(6), task=task)
         run = TaskRun(sim, task)
         for t in range(6):
@@ -32,12 +32,13 @@ def test_serial_and_pool_launches_agree_to_the_bit(task, monkeypatch):
 def test_small_work_runs_serially_and_large_work_on_the_pool(monkeypatch):
     monkeypatch.setattr(threads, "cpu_threads", lambda: 4)
     monkeypatch.setattr(threads, "pool_cost_s", lambda: 3e-4)
-    assert threads.serial_pays(1e-4)  # the pool would save 75 us and cost 300
-    assert not threads.serial_pays(1e-3)  # it would save 750 us
+    assert threads.serial_pays(1e-4, "cpu")  # the pool would save 75 us and cost 300
+    assert not threads.serial_pays(1e-4, "cuda")  # one GPU thread per robot, always
+    assert not threads.serial_pays(1e-3, "cpu")  # it would save 750 us
     monkeypatch.setattr(threads, "pool_cost_s", lambda: pytest.fail("work this large needs no probe"))
-    assert not threads.serial_pays(1.0)
+    assert not threads.serial_pays(1.0, "cpu")
     monkeypatch.setattr(threads, "cpu_threads", lambda: 1)
-    assert threads.serial_pays(1.0)  # one thread: the pool saves nothing
+    assert threads.serial_pays(1.0, "cpu")  # one thread: the pool saves nothing
 
 
 def test_pool_cost_is_measured_on_this_machine():

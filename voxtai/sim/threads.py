@@ -3,7 +3,7 @@
 A parallel Taichi launch on the CPU wakes the pool's worker threads and waits for them. On a VM
 whose idle virtual CPUs sleep, that costs hundreds of microseconds per launch (0.2-0.45 ms
 measured on the 2-core VM of the README, against 0.03 ms for a serial launch), more than a
-handful of robot-steps. So a kernel launch with little work runs serially: `serial_pays(work_s)`
+handful of robot-steps. So a kernel launch with little work runs serially: `serial_pays(work_s, device)`
 compares the work with the pool's cost, measured once per process on this machine. Which path a
 launch takes changes nothing in its results: every robot's arithmetic is the same either way.
 """
@@ -62,9 +62,12 @@ def pool_cost_s() -> float:
     return max(min(_launch_s(False, out) - _launch_s(True, out) for _ in range(2)), 0.0)
 
 
-def serial_pays(work_s: float) -> bool:
-    """Whether one thread finishes `work_s` seconds of a launch's work (one core's time) sooner
-    than the pool, which would save (1 - 1/threads) of it and cost pool_cost_s()."""
+def serial_pays(work_s: float, device: str) -> bool:
+    """Whether a launch on `device` ("cpu" or "cuda") should run on the calling thread: on the CPU
+    when one thread finishes `work_s` seconds of its work (one core's time) sooner than the pool,
+    which would save (1 - 1/threads) of it and cost pool_cost_s(); never on CUDA."""
+    if device != "cpu":
+        return False
     threads = cpu_threads()
     if threads <= 1:
         return True

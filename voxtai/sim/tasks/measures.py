@@ -21,14 +21,11 @@ from voxtai.sim.threads import serial_pays
 MEAN_POINT_S, ORIENTATION_S, HULL_AREA_S = 0.07e-6, 0.4e-6, 0.3e-6
 
 
-def _serial(p: torch.Tensor, per_robot_s: float) -> bool:
-    return p.device.type == "cpu" and serial_pays(p.shape[0] * per_robot_s)
-
-
 def mean_point(p: torch.Tensor, n_points: torch.Tensor) -> torch.Tensor:
     """(B, 2) plain mean of each robot's first n_points points, summed in index order (kernels.py)."""
     out = torch.zeros(p.shape[0], 2, dtype=p.dtype, device=p.device)
-    mean_point_kernel(_serial(p, MEAN_POINT_S), p.contiguous(), n_points.contiguous(), out)
+    serial = serial_pays(p.shape[0] * MEAN_POINT_S, p.device.type)
+    mean_point_kernel(serial, p.contiguous(), n_points.contiguous(), out)
     return out
 
 
@@ -38,7 +35,8 @@ def orientation(p: torch.Tensor, start: torch.Tensor, n_points: torch.Tensor) ->
     reset, weighted by the reset offset's length, turned by the sign of the summed cross products
     (kernels.py, in EvoGym's summation order)."""
     out = torch.zeros(p.shape[0], dtype=p.dtype, device=p.device)
-    orientation_kernel(_serial(p, ORIENTATION_S), p.shape[1], p.contiguous(), start.contiguous(), n_points.contiguous(), out)
+    serial = serial_pays(p.shape[0] * ORIENTATION_S, p.device.type)
+    orientation_kernel(serial, p.shape[1], p.contiguous(), start.contiguous(), n_points.contiguous(), out)
     return out
 
 
@@ -75,5 +73,6 @@ def span(p: torch.Tensor, mask: torch.Tensor, axis: int) -> torch.Tensor:
 def hull_area(p: torch.Tensor, n_points: torch.Tensor) -> torch.Tensor:
     """(B,) area of the convex hull of each robot's first n_points points (kernels.py)."""
     area = torch.zeros(p.shape[0], dtype=p.dtype, device=p.device)
-    hull_area_kernel(_serial(p, HULL_AREA_S), p.shape[1], p.contiguous(), n_points.contiguous(), area)
+    serial = serial_pays(p.shape[0] * HULL_AREA_S, p.device.type)
+    hull_area_kernel(serial, p.shape[1], p.contiguous(), n_points.contiguous(), area)
     return area
