@@ -33,6 +33,15 @@ def test_bench_divider_times_three_loops():
     assert "worm: 47 edges" in out
 
 
+def test_bench_bound_times_the_bench_and_the_held_kernel():
+    out = run_script("scripts/bench_bound.py", "--tasks", "Flipper-v0", "--batch", "4", "--steps", "4", "--hold", "2",
+                     "--rounds", "1")
+    cells = re.search(r"Flipper-v0\s*│\s*-" + r"\s*│\s*([0-9,.]+)" * 4, out)
+    assert cells, out
+    rates = [float(c.replace(",", "")) for c in cells.groups()]
+    assert all(r > 0 for r in rates)  # bench, no task layer, held (robot-steps/s), us per robot-step
+
+
 def test_ab_kernel_against_another_copy_as_base(tmp_path):
     base = tmp_path / "base_kernels.py"
     base.write_text((ROOT / "voxtai/sim/kernels.py").read_text())

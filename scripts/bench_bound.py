@@ -1,0 +1,124 @@
+"""How far the task bench's ratio could rise without any per-call or task cost: the substep kernel
+alone against one EvoGym process, in the same rounds as the bench itself.
+
+    python scripts/bench_bound.py [--vs-evogym /path/to/evogym-venv/bin/python]
+                                  [--tasks Balancer-v0 Flipper-v0] [--batch 1024] [--hold 10]
+
+`voxtai bench --task T` advances one env step per kernel launch, with the task's reward and
+termination judged after each (actions change every step). Two more batches of the same bodies
+judge nothing: one still advances one step per launch (the bench without its task layer), the
+other holds each sine action for `--hold` env steps in one launch, so that the launch, the
+per-robot setup and the state copies are paid once per `hold` steps: its rate is what the
+one-step bench would reach if all of that cost nothing. Each round times EvoGym first, then the
+three voxtai batches, moments apart (this kind of VM drifts by tens of percent in minutes);
+ratios are medians of the rounds' ratios. The last column is the kernel's time per robot-step and
+per core, next to the time per robot-step per core that 40x EvoGym allows. Without --vs-evogym
+only voxtai's rates are printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+from rich.console import Console
+from rich.progress import Progress
+from rich.table import Table
+
+from voxtai.bench import bench_bodies, run_evogym, sine_schedule
+from voxtai.sim.simulator import BatchSim
+from voxtai.sim.tasks import TaskRun
+from voxtai.sim.threads import cpu_threads
+
+SMALL_WORLDS = ["Balancer-v0", "Balancer-v1", "Flipper-v0", "GapJumper-v0", "WingspanMazimizer-v0",
+                "HeightMaximizer-v0"]
+TARGET = 40.0
+
+
+def timed_rate(sim: BatchSim, advance, calls: int) -> float:
+    """Robot-steps per second over `calls` calls of `advance` (robots that ended stop counting)."""
+    before = int(sim.steps.sum())
+    start = time.perf_counter()
+    for _ in range(calls):
+        advance()
+    return (int(sim.steps.sum()) - before) / (time.perf_counter() - start)
+
+
+class TaskBatches:
+    """One task's three batches of the bench's bodies: stepped like the bench, stepped without the
+    task layer, and held."""
+
+    def __init__(self, task: str, batch: int, precision: str, hold: int):
+        bodies = bench_bodies(batch)
+        self.stepped = BatchSim(bodies, precision=precision, task=task)
+        self.run = TaskRun(self.stepped, task)
+        self.bare = BatchSim(bodies, precision=precision, task=task)
+        self.held = BatchSim(bodies, precision=precision, task=task)
+        self.hold, self.t = hold, 0
+        self.one_step()  # the kernels' first launch (compile or cache load), untimed
+        self.bare_step()
+        self.held_steps()
+
+    def one_step(self) -> None:
+        self.run.step(sine_schedule(self.stepped, self.t))
+        self.t += 1
+
+    def bare_step(self) -> None:
+        self.bare.step(sine_schedule(self.bare, self.t))
+        self.t += 1
+
+    def held_steps(self) -> None:
+        self.held.step(sine_schedule(self.held, self.t), self.hold)
+        self.t += 1
+
+
+def row(evogym: np.ndarray, stepped: np.ndarray, bare: np.ndarray, held: np.ndarray, threads: int) -> list[str]:
+    """A task's cells: each voxtai rate with its ratio (medians of the rounds' ratios) where EvoGym ran."""
+    def rate(r):
+        if np.isnan(evogym).any():
+            return f"{np.median(r):,.0f}"
+        return f"{np.median(r / evogym):.1f}x ({np.median(r):,.0f})"
+
+    per_core = f"{threads / np.median(held) * 1e6:.1f}"
+    if np.isnan(evogym).any():
+        return ["-", rate(stepped), rate(bare), rate(held), per_core]
+    allowed = threads / (TARGET * np.median(evogym)) * 1e6
+    return [f"{np.median(evogym):,.0f}", rate(stepped), rate(bare), rate(held), f"{per_core} ({allowed:.1f})"]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--vs-evogym", metavar="PYTHON", help="an interpreter with evogym==2.0.0")
+    parser.add_argument("--tasks", nargs="+", default=SMALL_WORLDS)
+    parser.add_argument("--batch", type=int, default=1024)
+    parser.add_argument("--precision", default="f64", choices=["f32", "f64"])
+    parser.add_argument("--hold", type=int, default=10, help="env steps per launch of the held batch")
+    parser.add_argument("--steps", type=int, default=20, help="env steps per timing")
+    parser.add_argument("--rounds", type=int, default=3)
+    args = parser.parse_args()
+    versus = " x one EvoGym process (robot-steps/s)," if args.vs_evogym else " robot-steps/s,"
+    table = Table(title=f"batch {args.batch}, {args.precision}:{versus} medians of {args.rounds} rounds")
+    for col in ("task", "EvoGym robot-steps/s", "bench (1 step per launch)", "no task layer (1 per launch)",
+                f"kernel alone ({args.hold} per launch)",
+                "kernel us per robot-step per core (40x allows)"):
+        table.add_column(col, justify="right")
+    with Progress(transient=True) as progress:
+        bar = progress.add_task("timing", total=len(args.tasks) * args.rounds)
+        for task in args.tasks:
+            batches = TaskBatches(task, args.batch, args.precision, args.hold)
+            evogym, stepped, bare, held = [], [], [], []
+            for _ in range(args.rounds):
+                evogym.append(run_evogym(args.vs_evogym, 8, 200, task) if args.vs_evogym else math.nan)
+                stepped.append(timed_rate(batches.stepped, batches.one_step, args.steps))
+                bare.append(timed_rate(batches.bare, batches.bare_step, args.steps))
+                held.append(timed_rate(batches.held, batches.held_steps, max(1, args.steps // args.hold)))
+                progress.advance(bar)
+            table.add_row(task, *row(*map(np.array, (evogym, stepped, bare, held)), cpu_threads()))
+            del batches
+    Console().print(table)
+
+
+if __name__ == "__main__":
+    main()
