@@ -68,6 +68,22 @@ def test_study_config_errors(tmp_path):
     assert result.exit_code == 1 and "controllers" in result.output
 
 
+@pytest.mark.parametrize("text, message", [
+    ('tasks = "UpStepper-v0"\n[coopt]\n', "give a non-empty list of names"),
+    ("tasks = []\n[coopt]\n", "give a non-empty list of names"),
+    ('tasks = ["UpStepper-v0", "UpStepper-v0"]\n[coopt]\n', "UpStepper-v0 is listed twice"),
+    ('controllers = ["modular", "global", "modular"]\n[coopt]\n', "modular is listed twice"),
+    ('[fixed]\nbodies = ["biped", "worm", "biped"]\n', "the run fixed-biped-modular would be made twice"),
+])
+def test_a_study_that_would_make_a_run_twice_or_names_no_list_is_refused_in_one_line(tmp_path, text, message):
+    """Two runs of one name would share a directory: the second would stop at the first's lock."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text)
+    result = CliRunner().invoke(app, ["study", "--config", str(bad), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 1 and message in result.output
+    assert "Traceback" not in result.output and not (tmp_path / "o").exists()
+
+
 def test_a_published_study_plots_to_the_same_report(tiny_study, tmp_path):
     _, out = tiny_study
     published = tmp_path / "published"

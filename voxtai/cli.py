@@ -22,7 +22,8 @@ from rich.text import Text
 from voxtai.errors import VoxtaiError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="Batched EvoGym Walker-v0 simulation for co-optimising soft-robot bodies and controllers.")
+                  help="Batched EvoGym simulation (Walker-v0 and 17 other fixed-terrain tasks) for co-optimising "
+                       "soft-robot bodies and controllers.")
 console = Console()
 _debug = False  # --debug: let unexpected exceptions through with their traceback
 

@@ -40,12 +40,8 @@ def load_study(path: Path) -> StudyPlan:
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
         raise VoxtaiError(f"{path}: unknown key(s) {', '.join(unknown)}; known: {', '.join(SECTIONS)}")
-    controllers = data.get("controllers", list(KINDS))
-    if not controllers or any(c not in KINDS for c in controllers):
-        raise VoxtaiError(f"{path}: controllers = {controllers!r}: choose from {', '.join(KINDS)}")
-    tasks = data.get("tasks", [None])
-    if "tasks" in data and (not isinstance(tasks, list) or not tasks or any(t not in TASK_NAMES for t in tasks)):
-        raise VoxtaiError(f"{path}: tasks = {tasks!r}: choose from {', '.join(TASK_NAMES)}")
+    controllers = _names(data, "controllers", KINDS, path) if "controllers" in data else list(KINDS)
+    tasks = _names(data, "tasks", TASK_NAMES, path) if "tasks" in data else [None]
     runs: list[tuple[str, RunConfig]] = []
     for task, section in ((t, s) for t in tasks for s in ("coopt", "fixed", "joint")):
         if section not in data:
@@ -65,8 +61,27 @@ def load_study(path: Path) -> StudyPlan:
                 runs.append((f"{where}joint-{c}", from_dict(
                     {"bodies": list(NAMED_BODIES), **settings, "experiment": "fixed", "controller": c},
                     f"{path} [joint]")))
+    names = [name for name, _ in runs]
+    twice = [n for i, n in enumerate(names) if n in names[:i]]
+    if twice:  # two runs in one directory: the second would stop at the first one's lock or results
+        raise VoxtaiError(f"{path}: the run {twice[0]} would be made twice; a body is listed twice in [fixed] bodies")
     transfer = _transfer_settings(data["transfer"], path, runs) if "transfer" in data else None
     return StudyPlan(runs, transfer, controllers)
+
+
+def _names(data: dict, key: str, known, path: Path) -> list[str]:
+    """A study file's list of controller or task names: a non-empty list of known names, each once."""
+    value = data[key]
+    choices = ", ".join(known)
+    if not isinstance(value, list) or not value:
+        raise VoxtaiError(f"{path}: {key} = {value!r}: give a non-empty list of names from {choices}")
+    unknown = [v for v in value if v not in known]
+    if unknown:
+        raise VoxtaiError(f"{path}: {key} = {value!r}: {unknown[0]!r} is not one of {choices}")
+    twice = [v for i, v in enumerate(value) if v in value[:i]]
+    if twice:
+        raise VoxtaiError(f"{path}: {key} = {value!r}: {twice[0]} is listed twice")
+    return value
 
 
 def _transfer_settings(section, path: Path, runs: list[tuple[str, RunConfig]]) -> dict:
