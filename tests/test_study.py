@@ -73,10 +73,14 @@ def test_study_config_errors(tmp_path):
     ("tasks = []\n[coopt]\n", "give a non-empty list of names"),
     ('tasks = ["UpStepper-v0", "UpStepper-v0"]\n[coopt]\n', "UpStepper-v0 is listed twice"),
     ('controllers = ["modular", "global", "modular"]\n[coopt]\n', "modular is listed twice"),
-    ('[fixed]\nbodies = ["biped", "worm", "biped"]\n', "the run fixed-biped-modular would be made twice"),
+    ('[fixed]\nbodies = ["biped", "worm", "biped"]\n', "biped is listed twice"),
+    ("[fixed]\nbodies = 3\n", "give a non-empty list of body names"),
+    ('[fixed]\nbodies = "biped"\n', "give a non-empty list of body names"),
+    ("[fixed]\nbodies = []\n", "give a non-empty list of body names"),
+    ("coopt = 3\n", "coopt must be a section ([coopt]), not a value"),
 ])
 def test_a_study_that_would_make_a_run_twice_or_names_no_list_is_refused_in_one_line(tmp_path, text, message):
-    """Two runs of one name would share a directory: the second would stop at the first's lock."""
+    """Two runs of one name would share one directory."""
     bad = tmp_path / "bad.toml"
     bad.write_text(text)
     result = CliRunner().invoke(app, ["study", "--config", str(bad), "--out", str(tmp_path / "o")])

@@ -40,6 +40,9 @@ def load_study(path: Path) -> StudyPlan:
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
         raise VoxtaiError(f"{path}: unknown key(s) {', '.join(unknown)}; known: {', '.join(SECTIONS)}")
+    for section in ("coopt", "fixed", "joint", "transfer"):
+        if section in data and not isinstance(data[section], dict):
+            raise VoxtaiError(f"{path}: {section} must be a section ([{section}]), not a value")
     controllers = _names(data, "controllers", KINDS, path) if "controllers" in data else list(KINDS)
     tasks = _names(data, "tasks", TASK_NAMES, path) if "tasks" in data else [None]
     runs: list[tuple[str, RunConfig]] = []
@@ -48,7 +51,7 @@ def load_study(path: Path) -> StudyPlan:
             continue
         settings = dict(data[section], **({"task": task} if task else {}))
         where = f"{task}/" if task else ""
-        fixed_bodies = settings.pop("bodies", list(NAMED_BODIES)) if section == "fixed" else []
+        fixed_bodies = _fixed_bodies(settings.pop("bodies", list(NAMED_BODIES)), path) if section == "fixed" else []
         for c in controllers:
             if section == "coopt":
                 runs.append((f"{where}coopt-{c}", from_dict({**settings, "experiment": "coopt", "controller": c},
@@ -61,10 +64,6 @@ def load_study(path: Path) -> StudyPlan:
                 runs.append((f"{where}joint-{c}", from_dict(
                     {"bodies": list(NAMED_BODIES), **settings, "experiment": "fixed", "controller": c},
                     f"{path} [joint]")))
-    names = [name for name, _ in runs]
-    twice = [n for i, n in enumerate(names) if n in names[:i]]
-    if twice:  # two runs in one directory: the second would stop at the first one's lock or results
-        raise VoxtaiError(f"{path}: the run {twice[0]} would be made twice; a body is listed twice in [fixed] bodies")
     transfer = _transfer_settings(data["transfer"], path, runs) if "transfer" in data else None
     return StudyPlan(runs, transfer, controllers)
 
@@ -78,17 +77,29 @@ def _names(data: dict, key: str, known, path: Path) -> list[str]:
     unknown = [v for v in value if v not in known]
     if unknown:
         raise VoxtaiError(f"{path}: {key} = {value!r}: {unknown[0]!r} is not one of {choices}")
+    _once(value, f"{path}: {key} = {value!r}")
+    return value
+
+
+def _fixed_bodies(value, path: Path) -> list[str]:
+    """[fixed] bodies: one run per body, so a non-empty list of body names, files or strings, each once."""
+    where = f"{path} [fixed]: bodies = {value!r}"
+    if not isinstance(value, list) or not value or not all(isinstance(b, str) for b in value):
+        raise VoxtaiError(f"{where}: give a non-empty list of body names, files or body strings")
+    _once(value, where)
+    return value
+
+
+def _once(value: list, where: str) -> None:
+    """Each entry once: two runs of one name would share one directory."""
     twice = [v for i, v in enumerate(value) if v in value[:i]]
     if twice:
-        raise VoxtaiError(f"{path}: {key} = {value!r}: {twice[0]} is listed twice")
-    return value
+        raise VoxtaiError(f"{where}: {twice[0]} is listed twice")
 
 
 def _transfer_settings(section, path: Path, runs: list[tuple[str, RunConfig]]) -> dict:
     """The [transfer] section, every key checked now rather than after hours of evolution."""
     where = f"{path} [transfer]"
-    if not isinstance(section, dict):
-        raise VoxtaiError(f"{path}: transfer must be a section ([transfer]), not a value")
     bad = sorted(set(section) - set(TRANSFER_KEYS))
     if bad:
         raise VoxtaiError(f"{where}: unknown key(s) {', '.join(bad)}; known: {', '.join(TRANSFER_KEYS)}")
