@@ -39,6 +39,19 @@ def test_episodes_bench_times_the_episodes_and_their_bridge():
     assert 0 < r.bridge_share < 1
 
 
+def test_episodes_bench_warms_up_with_the_launches_the_episodes_make(monkeypatch):
+    """One held action (action_repeat steps) first: a one-step warm-up would leave the episodes'
+    first launches to load another kernel instance (more steps per launch, another pool choice)."""
+    from voxtai import bench
+    from voxtai.evolve import episodes
+
+    seen = []
+    real = episodes.evaluate
+    monkeypatch.setattr(episodes, "evaluate", lambda pop, config: seen.append(config) or real(pop, config))
+    bench.run_episodes_bench(2, "global", "f64", "cpu", steps=8)
+    assert [c.steps for c in seen] == [seen[1].action_repeat, 8]
+
+
 def test_bench_against_a_python_without_evogym_fails_in_one_line():
     result = CliRunner().invoke(app, ["bench", "--batch", "2", "--steps", "1", "--precision", "f64",
                                       "--vs-evogym", sys.executable, "--evogym-bodies", "1",

@@ -161,9 +161,9 @@ class EpisodeBenchResult:
 def run_episodes_bench(batch: int, controller: str, precision: str, arch: str,
                        steps: int = 500) -> EpisodeBenchResult:
     """Full episodes with a controller in the loop on random initial bodies and fresh genomes,
-    i.e. one generation of batch/17 repetitions. A one-step evaluation of the same population
-    first loads the kernels for its sizes, so that the timing is the episodes' and not whichever
-    configuration the process happened to run first."""
+    i.e. one generation of batch/17 repetitions. A one-query evaluation (one held action, the
+    launches the episodes make) of the same population first loads the kernels for its sizes, so
+    that the timing is the episodes' and not whichever configuration the process ran first."""
     from voxtai.control.controllers import Architecture, init_genomes
     from voxtai.evolve.episodes import EpisodeConfig, Individual, evaluate
 
@@ -171,7 +171,7 @@ def run_episodes_bench(batch: int, controller: str, precision: str, arch: str,
     genomes = init_genomes(Architecture(controller), batch, torch.Generator().manual_seed(1))
     population = [Individual([random_body(rng)], genomes[i], f"robot {i}") for i in range(batch)]
     config = EpisodeConfig(controller=controller, steps=steps, arch=arch, precision=precision)
-    evaluate(population, replace(config, steps=1))
+    evaluate(population, replace(config, steps=config.action_repeat))
     result = evaluate(population, config)
     executed = float(result.steps.sum())
     return EpisodeBenchResult(batch, controller, executed / result.seconds, result.seconds,

@@ -54,9 +54,10 @@ GOAL_BONUS = 1.0
 ACTION_MIN, ACTION_MAX = 0.6, 1.6
 
 CPU_SPREAD = 512  # see advance()
-# One robot-step's work on one CPU core, at the least: the bench mix takes 20-30 us in f32 and
-# 45-60 us in f64 on the README's VM. It decides which launches are too small for the thread pool.
-ROBOT_STEP_CPU_S = 20e-6
+# One robot-step's work on one CPU core, at the least, by precision: the bench mix takes 20-30 us in
+# f32 and 45-60 us in f64 on the README's VM. It decides which launches are too small for the
+# thread pool (threads.py).
+ROBOT_STEP_CPU_S = {"f32": 20e-6, "f64": 45e-6}
 FAR_PAIR = 256  # see surface_pairs()
 CELL_SLACK = 1e-6  # cells; see contacts()
 LIMIT_MARGIN = 1e-5  # relative, on squared lengths; see edge_limits()

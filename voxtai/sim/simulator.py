@@ -150,7 +150,8 @@ class BatchSim:
         """Hold `actions` for n_steps env steps (each 30 substeps) on every unfinished robot."""
         a = self.check_actions(actions)
         t = self.topology
-        serial = serial_pays(self.batch_size * n_steps * kernels.ROBOT_STEP_CPU_S, self.backend.arch)
+        work_s = self.batch_size * n_steps * kernels.ROBOT_STEP_CPU_S[self.backend.precision]
+        serial = serial_pays(work_s, self.backend.arch)
         spread = 1 if self.backend.arch == "cuda" or serial else self.substeps.CPU_SPREAD
         g = self.terrain
         self.substeps.advance(n_steps, spread, serial, *self._local_sizes, self.walker_ground, a, self.state, self.status,

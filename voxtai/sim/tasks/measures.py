@@ -16,9 +16,9 @@ from voxtai.sim.mesh import VOXEL_SIZE
 from voxtai.sim.tasks.kernels import hull_area_kernel, mean_point_kernel, orientation_kernel
 from voxtai.sim.threads import serial_pays
 
-# Each measure's work per robot on one CPU core, at the least (README's VM, 36-point padding),
-# which decides whether a batch's launch is worth Taichi's thread pool (threads.py).
-MEAN_POINT_S, ORIENTATION_S, HULL_AREA_S = 0.07e-6, 0.4e-6, 0.3e-6
+# Each measure's work per robot on one CPU core (README's VM, the bench mix at batch 1024, 36-point
+# padding), which decides whether a batch's launch is worth Taichi's thread pool (threads.py).
+MEAN_POINT_S, ORIENTATION_S, HULL_AREA_S = 0.05e-6, 0.6e-6, 0.7e-6
 
 
 def mean_point(p: torch.Tensor, n_points: torch.Tensor) -> torch.Tensor:
