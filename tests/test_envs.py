@@ -243,6 +243,15 @@ def test_bad_bodies_get_one_clear_gymnasium_error(body, message):
         assert isinstance(info.value, gym.error.Error)
 
 
+@pytest.mark.parametrize("count", [0, -1, True, 2.5, 10**9])
+def test_bad_batch_sizes_get_one_clear_gymnasium_error_before_anything_is_allocated(count):
+    """10**9 copies used to build a name per copy first, and the process was killed for memory."""
+    with pytest.raises(gym.error.Error, match="num_envs"):
+        ve.make_vec("Walker-v0", "worm", count)
+    with pytest.raises(gym.error.Error, match="count must be an integer from 1 to 131,072"):
+        ve.initial_genomes("modular", count)
+
+
 @pytest.mark.filterwarnings("ignore:.*is out of date")
 def test_bad_actions_get_one_clear_gymnasium_error():
     env = gym.make("voxtai/Walker-v0", body="worm")

@@ -14,7 +14,7 @@ import torch
 
 from voxtai.errors import VoxtaiError
 from voxtai.sim.body import load_body, validate_body
-from voxtai.sim.simulator import BatchSim
+from voxtai.sim.simulator import MAX_BATCH, BatchSim
 from voxtai.sim.tasks import TASKS, TaskRun
 from voxtai.sim.worlds import check_start, load_world
 
@@ -69,8 +69,10 @@ class TaskBatch:
 
     def __init__(self, task: str, body, copies: int, arch: str = "cpu", precision: str = "f64",
                  max_episode_steps: float | None = None):
-        if not isinstance(copies, (int, np.integer)) or copies < 1:
+        if isinstance(copies, bool) or not isinstance(copies, (int, np.integer)) or copies < 1:
             raise gym.error.Error(f"num_envs must be a positive integer, got {copies!r}")
+        if copies > MAX_BATCH:  # before a name or body per copy is made
+            raise gym.error.Error(f"num_envs = {copies:,} is over the simulator's limit of {MAX_BATCH:,} per batch")
         if max_episode_steps is not None and not max_episode_steps >= 1:
             raise gym.error.Error(f"max_episode_steps must be positive, got {max_episode_steps!r}")
         self.task = check_task(task)
