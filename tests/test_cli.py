@@ -1,6 +1,7 @@
 import sys
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from voxtai.cli import app
@@ -59,6 +60,18 @@ def test_bench_against_a_python_without_evogym_fails_in_one_line():
     assert result.exit_code == 1
     assert "EvoGym run failed" in result.output and "evogym==2.0.0" in result.output
     assert "Traceback" not in result.output
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--batch", str(10**9)], "over the simulator's limit of 131,072"),
+    (["--episodes", "--batch", str(10**9)], "over the simulator's limit of 131,072"),
+    (["--batch", "2", "--evogym-bodies", str(10**8)], "--evogym-bodies must be 1 to 1,024"),
+    (["--batch", "2", "--evogym-steps", "0"], "--evogym-steps positive"),
+])
+def test_bench_refuses_sizes_it_cannot_run_before_making_a_body(args, message):
+    """A billion-robot batch used to start making a billion bodies (episodes: fail in torch)."""
+    result = CliRunner().invoke(app, ["bench", *args], env={"COLUMNS": "200"})
+    assert result.exit_code == 1 and message in result.output and "Traceback" not in result.output
 
 
 def test_bench_rejects_zero_rounds():

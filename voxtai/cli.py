@@ -144,6 +144,9 @@ def tasks(
     console.print(table)
 
 
+MAX_EVOGYM_BODIES = 1024  # bodies one EvoGym process steps one after another for its rate
+
+
 @app.command()
 @one_line_errors
 def bench(
@@ -172,6 +175,12 @@ def bench(
 
     if any(b < 1 for b in batch) or steps < 1 or rounds < 1:
         raise VoxtaiError("--batch, --steps and --rounds must be positive")
+    from voxtai.sim.simulator import MAX_BATCH
+
+    if max(batch) > MAX_BATCH:  # before a body is made
+        raise VoxtaiError(f"--batch {max(batch):,} is over the simulator's limit of {MAX_BATCH:,} robots per batch")
+    if not 1 <= evogym_bodies <= MAX_EVOGYM_BODIES or evogym_steps < 1:
+        raise VoxtaiError(f"--evogym-bodies must be 1 to {MAX_EVOGYM_BODIES:,} and --evogym-steps positive")
     for p in precision:
         use_backend(arch, p)  # validates names and the device before any long run
     from voxtai.sim.worlds import check_task
