@@ -13,6 +13,8 @@ from voxtai.cli import app
 from voxtai.evolve.config import RunConfig, to_toml
 from voxtai.control.controllers import Architecture
 from voxtai.analysis.render import frame_indices, gait_strip, record_gait
+from voxtai.evolve.episodes import task_architecture
+from voxtai.sim.worlds import load_world
 from voxtai.analysis.results import find_runs, load_transfer
 from voxtai.analysis.claims import claims, write_claims
 from voxtai.analysis.stats import body_shares, convergence_generation, plateau_share, report
@@ -130,6 +132,18 @@ def test_gait_strip_frame_count(tmp_path):
     assert len(frame_indices(gait, 50)) == 5  # steps 0, 50, 100, 150, 200 (nearest recorded)
     assert gait_strip(gait, tmp_path / "strip.png", 50) == 5
     assert (tmp_path / "strip.png").stat().st_size > 1000
+    assert gait.task == "Walker-v0"
+
+
+def test_a_task_gait_carries_its_task_and_terrain():
+    arch = task_architecture("modular", "UpStepper-v0")  # the paper's inputs and the floor sight
+    gait = record_gait(named_body("worm"), "modular", torch.zeros(arch.n_params, dtype=torch.float64),
+                       task="UpStepper-v0")
+    assert gait.task == "UpStepper-v0"  # the strip's and the animation's titles name it
+    world = load_world("UpStepper-v0")
+    assert len(gait.terrain) == sum(len(t.mesh.voxel_points) for t in world.terrain)
+    assert gait.terrain[..., 1].max() > 0.5  # the stairs climb above the start's ground
+    assert gait.steps[-1] == world.max_episode_steps  # the task's own episode
 
 
 def test_plot_and_render_errors(tmp_path):

@@ -40,6 +40,7 @@ class Gait:
     volumes: np.ndarray  # (F, n_voxels)
     materials: np.ndarray  # (n_voxels,)
     terrain: np.ndarray  # (n_terrain_voxels, 4, 2) the task's fixed terrain, same corner order
+    task: str = DEFAULT_TASK
 
 
 def record_gait(body: np.ndarray, controller: str, genome: torch.Tensor, steps: int = 500,
@@ -62,7 +63,7 @@ def record_gait(body: np.ndarray, controller: str, genome: torch.Tensor, steps: 
     run_episodes(sim, arch, arch.check(genome)[:1], config, keep)
     terrain = [t.mesh.pos[t.mesh.voxel_points] for t in sim.world.terrain]
     return Gait(np.array(at), np.stack(frames), np.stack(volumes), sim.meshes[0].voxel_material.copy(),
-                np.concatenate(terrain) if terrain else np.zeros((0, 4, 2)))
+                np.concatenate(terrain) if terrain else np.zeros((0, 4, 2)), task)
 
 
 def run_settings(source: Path) -> dict:
@@ -107,7 +108,7 @@ def draw_strip(ax, gait: Gait, interval: int) -> int:
 def gait_strip(gait: Gait, path: Path, interval: int = 50) -> int:
     fig, ax = plt.subplots(figsize=(10, 2.4))
     frames = draw_strip(ax, gait, interval)
-    ax.set_title(f"gait: {frames} frames, every {interval} steps")
+    ax.set_title(f"{gait.task} gait: {frames} frames, every {interval} steps")
     fig.savefig(path, dpi=150, bbox_inches="tight")
     plt.close(fig)
     return frames
@@ -174,7 +175,7 @@ def gait_animation(gait: Gait, path: Path, fps: int = 25) -> int:
     def draw(f):
         poly.set_verts(gait.polygons[f])
         poly.set_facecolor(voxel_colours(gait.materials, gait.volumes[f]))
-        title.set_text(f"step {gait.steps[f]}")
+        title.set_text(f"{gait.task}, step {gait.steps[f]}")
         return poly, title
 
     anim = animation.FuncAnimation(fig, draw, frames=len(gait.steps), blit=False)
