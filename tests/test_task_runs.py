@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 import torch
+from typer.testing import CliRunner
 
+from voxtai.cli import app
 from voxtai.sim.body import named_body
 from voxtai.evolve.config import RunConfig, from_dict, to_toml
 from voxtai.control.controllers import init_genomes
@@ -77,6 +79,19 @@ def test_study_file_runs_every_run_per_task(tmp_path):
 def test_body_that_does_not_fit_the_start_area():
     with pytest.raises(VoxtaiError, match="wide: does not fit Climber-v0's start area"):
         BatchSim([np.full((1, 7), 3)], names=["wide"], task="Climber-v0")
+
+
+def test_a_fixed_run_or_evaluation_on_a_body_that_does_not_fit_names_it_and_makes_nothing(tmp_path):
+    """The body the user gave is named (it used to be "individual 0" or "controller"), and a fixed
+    run is refused with its configuration, before its directory is made."""
+    out = tmp_path / "run"
+    result = CliRunner().invoke(app, ["fixed", "--task", "Climber-v0", "--body", "3333333", "--controller", "modular",
+                                      "--reps", "1", "--generations", "1", "--out", str(out)])
+    assert result.exit_code == 1 and not out.exists()
+    assert "body '3333333': does not fit Climber-v0's start area" in result.output
+    result = CliRunner().invoke(app, ["evaluate", "--task", "Climber-v0", "--body", "biped", "--body", "3333333",
+                                      "--controller", "modular"])
+    assert result.exit_code == 1 and "--body 3333333: does not fit Climber-v0's start area" in result.output
 
 
 def test_hull_area_ignores_collinear_and_repeated_points():

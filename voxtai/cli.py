@@ -249,10 +249,14 @@ def evaluate(
     from voxtai.evolve.episodes import EpisodeConfig, Individual, evaluate as run_evaluate, task_architecture
     from voxtai.control.genomes import load_genome
     from voxtai.sim.mesh import VOXEL_SIZE
+    from voxtai.sim.worlds import check_start, load_world
 
     config = EpisodeConfig(controller=controller, steps=steps, fitness=fitness, arch=arch, precision=precision,
                            task=task)
     bodies = [load_body(b) for b in body]
+    world = load_world(task)
+    for b, name in zip(bodies, body):
+        check_start(world, b, f"--body {name}")
     network = task_architecture(controller, task)
     if genome is not None:
         vector = load_genome(genome, network)

@@ -17,7 +17,7 @@ from voxtai.errors import VoxtaiError
 from voxtai.files import require_input_file
 from voxtai.evolve.mutation import VARIANTS
 from voxtai.sim.simulator import MAX_BATCH
-from voxtai.sim.worlds import TASK_NAMES
+from voxtai.sim.worlds import TASK_NAMES, check_start, load_world
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -104,6 +104,10 @@ class RunConfig:
             bad("body_mutation", f"choose one of {', '.join(VARIANTS)}")
         if self.task not in TASK_NAMES:
             bad("task", f"choose one of {', '.join(TASK_NAMES)}")
+        if self.bodies:  # a body EvoGym would refuse at the task's start cell, before a directory is made
+            world = load_world(self.task)
+            for b in self.bodies:
+                check_start(world, load_body(b), f"config: body {b!r}")
         if self.fitness not in FITNESS_KINDS:
             bad("fitness", f"choose {' or '.join(FITNESS_KINDS)}")
         if self.arch not in ARCHES:
