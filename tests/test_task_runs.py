@@ -83,15 +83,20 @@ def test_body_that_does_not_fit_the_start_area():
 
 def test_a_fixed_run_or_evaluation_on_a_body_that_does_not_fit_names_it_and_makes_nothing(tmp_path):
     """The body the user gave is named (it used to be "individual 0" or "controller"), and a fixed
-    run is refused with its configuration, before its directory is made."""
+    run is refused with its configuration, before its directory is made (it used to leave a
+    RUNNING directory behind)."""
     out = tmp_path / "run"
     result = CliRunner().invoke(app, ["fixed", "--task", "Climber-v0", "--body", "3333333", "--controller", "modular",
                                       "--reps", "1", "--generations", "1", "--out", str(out)])
     assert result.exit_code == 1 and not out.exists()
-    assert "body '3333333': does not fit Climber-v0's start area" in result.output
+    assert "bodies = ['3333333']: the controllers take bodies in one 25-cell box" in result.output
     result = CliRunner().invoke(app, ["evaluate", "--task", "Climber-v0", "--body", "biped", "--body", "3333333",
                                       "--controller", "modular"])
     assert result.exit_code == 1 and "--body 3333333: does not fit Climber-v0's start area" in result.output
+    result = CliRunner().invoke(app, ["fixed", "--body", "biped", "--body", "3333/3333", "--controller", "global",
+                                      "--reps", "1", "--generations", "1", "--out", str(out)])
+    assert result.exit_code == 1 and not out.exists()
+    assert "one 25-cell box (5x5), all of one shape; got shapes 2x4, 5x5" in result.output
 
 
 def test_hull_area_ignores_collinear_and_repeated_points():

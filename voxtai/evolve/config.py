@@ -11,13 +11,13 @@ from typing import Any
 
 from voxtai.sim.backend import ARCHES, PRECISIONS
 from voxtai.sim.body import NAMED_BODIES, load_body
-from voxtai.control.controllers import KINDS
+from voxtai.control.controllers import KINDS, Architecture
 from voxtai.evolve.episodes import FITNESS_KINDS
 from voxtai.errors import VoxtaiError
 from voxtai.files import require_input_file
 from voxtai.evolve.mutation import VARIANTS
 from voxtai.sim.simulator import MAX_BATCH
-from voxtai.sim.worlds import TASK_NAMES, check_start, load_world
+from voxtai.sim.worlds import TASK_NAMES
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -104,10 +104,13 @@ class RunConfig:
             bad("body_mutation", f"choose one of {', '.join(VARIANTS)}")
         if self.task not in TASK_NAMES:
             bad("task", f"choose one of {', '.join(TASK_NAMES)}")
-        if self.bodies:  # a body EvoGym would refuse at the task's start cell, before a directory is made
-            world = load_world(self.task)
-            for b in self.bodies:
-                check_start(world, load_body(b), f"config: body {b!r}")
+        if self.bodies:  # what the evaluation would refuse, refused before a run directory is made
+            # (every task's start area takes any 5x5 body, so this also keeps them clear of terrain)
+            cells = Architecture(self.controller).cells
+            shapes = sorted({load_body(b).shape for b in self.bodies})
+            if len(shapes) != 1 or shapes[0][0] * shapes[0][1] != cells:
+                bad("bodies", f"the controllers take bodies in one {cells}-cell box (5x5), all of one shape; got "
+                              f"shapes {', '.join(f'{r}x{c}' for r, c in shapes)}")
         if self.fitness not in FITNESS_KINDS:
             bad("fitness", f"choose {' or '.join(FITNESS_KINDS)}")
         if self.arch not in ARCHES:
