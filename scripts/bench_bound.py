@@ -20,14 +20,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import time
 
 import numpy as np
 from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
-from voxtai.bench import bench_bodies, run_evogym, sine_schedule
+from voxtai.bench import bench_bodies, run_evogym, sine_schedule, timed_rate
 from voxtai.sim.simulator import BatchSim
 from voxtai.sim.tasks import TaskRun
 from voxtai.sim.threads import cpu_threads
@@ -35,15 +34,6 @@ from voxtai.sim.threads import cpu_threads
 SMALL_WORLDS = ["Balancer-v0", "Balancer-v1", "Flipper-v0", "GapJumper-v0", "WingspanMazimizer-v0",
                 "HeightMaximizer-v0"]
 TARGET = 40.0
-
-
-def timed_rate(sim: BatchSim, advance, calls: int) -> float:
-    """Robot-steps per second over `calls` calls of `advance` (robots that ended stop counting)."""
-    before = int(sim.steps.sum())
-    start = time.perf_counter()
-    for _ in range(calls):
-        advance()
-    return (int(sim.steps.sum()) - before) / (time.perf_counter() - start)
 
 
 class TaskBatches:

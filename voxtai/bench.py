@@ -81,13 +81,20 @@ class _Timed:
             torch.cuda.synchronize()
 
     def rate(self, steps: int) -> float:
-        done_before = int(self.sim.steps.sum())
-        start = time.perf_counter()
-        for _ in range(steps):
+        def advance():
             self._step(self.t)
             self.t += 1
-        elapsed = time.perf_counter() - start
-        return (int(self.sim.steps.sum()) - done_before) / elapsed  # ended robots stop counting
+
+        return timed_rate(self.sim, advance, steps)
+
+
+def timed_rate(sim: BatchSim, advance, calls: int) -> float:
+    """Robot-steps per second of `sim` over `calls` calls of `advance` (ended robots stop counting)."""
+    before = int(sim.steps.sum())
+    start = time.perf_counter()
+    for _ in range(calls):
+        advance()
+    return (int(sim.steps.sum()) - before) / (time.perf_counter() - start)
 
 
 def run_bench(batches: list[int], precisions: list[str], arch: str, steps: int, rounds: int = 3,

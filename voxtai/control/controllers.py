@@ -37,6 +37,11 @@ class Architecture:
         if self.kind not in KINDS:
             raise VoxtaiError(f"unknown controller {self.kind!r}; choose modular or global")
 
+    def takes(self, shapes) -> bool:
+        """Whether bodies of these (rows, cols) shapes share one box of this network's cells."""
+        shapes = set(shapes)
+        return len(shapes) == 1 and math.prod(next(iter(shapes))) == self.cells
+
     @property
     def outputs(self) -> int:
         return 1 if self.kind == "modular" else self.cells

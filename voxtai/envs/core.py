@@ -64,15 +64,18 @@ def host(t: torch.Tensor) -> np.ndarray:
     return t.cpu().numpy().copy() if t.dtype == torch.bool else t.to("cpu", torch.float64).numpy().copy()
 
 
+def check_batch_count(value, name: str) -> None:
+    """A number of robots for one simulator batch: an integer (not a bool) from 1 to MAX_BATCH."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= MAX_BATCH:
+        raise gym.error.Error(f"{name} must be an integer from 1 to {MAX_BATCH:,} (one simulator batch), got {value!r}")
+
+
 class TaskBatch:
     """`copies` of one body on `task`; `max_episode_steps` as TaskRun's (None: the task's)."""
 
     def __init__(self, task: str, body, copies: int, arch: str = "cpu", precision: str = "f64",
                  max_episode_steps: float | None = None):
-        if isinstance(copies, bool) or not isinstance(copies, (int, np.integer)) or copies < 1:
-            raise gym.error.Error(f"num_envs must be a positive integer, got {copies!r}")
-        if copies > MAX_BATCH:  # before a name or body per copy is made
-            raise gym.error.Error(f"num_envs = {copies:,} is over the simulator's limit of {MAX_BATCH:,} per batch")
+        check_batch_count(copies, "num_envs")  # before a name or body per copy is made
         if max_episode_steps is not None and not max_episode_steps >= 1:
             raise gym.error.Error(f"max_episode_steps must be positive, got {max_episode_steps!r}")
         self.task = check_task(task)

@@ -18,10 +18,9 @@ import torch
 from voxtai.control.controllers import init_genomes
 from voxtai.evolve.episodes import EpisodeConfig, Individual, task_architecture
 from voxtai.evolve.episodes import evaluate as evaluate_individuals
-from voxtai.sim.simulator import MAX_BATCH
 from voxtai.sim.tasks import DEFAULT_TASK
 
-from voxtai.envs.core import check_body, check_task, max_episode_steps
+from voxtai.envs.core import check_batch_count, check_body, check_task, max_episode_steps
 
 
 def genome_size(controller: str = "modular", task: str = DEFAULT_TASK) -> int:
@@ -31,8 +30,7 @@ def genome_size(controller: str = "modular", task: str = DEFAULT_TASK) -> int:
 def initial_genomes(controller: str, count: int, seed: int = 0, task: str = DEFAULT_TASK) -> np.ndarray:
     """PyTorch's default initialisation of `count` controllers, as the paper's runs start; at most
     one simulator batch of them (what evaluate() takes at once)."""
-    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or not 1 <= count <= MAX_BATCH:
-        raise gym.error.Error(f"count must be an integer from 1 to {MAX_BATCH:,} (one simulator batch), got {count!r}")
+    check_batch_count(count, "count")
     net = task_architecture(controller, check_task(task))
     return init_genomes(net, count, torch.Generator().manual_seed(seed)).numpy()
 

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from voxtai.sim.backend import ARCHES, PRECISIONS
-from voxtai.sim.body import NAMED_BODIES, load_body
+from voxtai.sim.body import load_body
 from voxtai.control.controllers import KINDS, Architecture
 from voxtai.evolve.episodes import FITNESS_KINDS
 from voxtai.errors import VoxtaiError
@@ -73,9 +73,7 @@ class RunConfig:
             bad("bodies", "a fixed-morphology run needs at least one body")
         if self.experiment == "coopt" and self.bodies:
             bad("bodies", "co-optimisation grows its own bodies; use experiment = 'fixed'")
-        for b in self.bodies:
-            if b not in NAMED_BODIES:
-                load_body(b)  # a body string or file; raises with its own message
+        loaded = [load_body(b) for b in self.bodies]  # names, strings or files; each raises its own message
         for key in ("reps", "generations", "population", "episode_steps", "save_every", "checkpoint_every"):
             if getattr(self, key) < 1:
                 bad(key, "must be at least 1")
@@ -104,13 +102,12 @@ class RunConfig:
             bad("body_mutation", f"choose one of {', '.join(VARIANTS)}")
         if self.task not in TASK_NAMES:
             bad("task", f"choose one of {', '.join(TASK_NAMES)}")
-        if self.bodies:  # what the evaluation would refuse, refused before a run directory is made
+        net = Architecture(self.controller)
+        shapes = sorted({body.shape for body in loaded})
+        if loaded and not net.takes(shapes):  # what the evaluation would refuse, before a run directory is made
             # (every task's start area takes any 5x5 body, so this also keeps them clear of terrain)
-            cells = Architecture(self.controller).cells
-            shapes = sorted({load_body(b).shape for b in self.bodies})
-            if len(shapes) != 1 or shapes[0][0] * shapes[0][1] != cells:
-                bad("bodies", f"the controllers take bodies in one {cells}-cell box (5x5), all of one shape; got "
-                              f"shapes {', '.join(f'{r}x{c}' for r, c in shapes)}")
+            bad("bodies", f"the controllers take bodies in one {net.cells}-cell box (5x5), all of one shape; got "
+                          f"shapes {', '.join(f'{r}x{c}' for r, c in shapes)}")
         if self.fitness not in FITNESS_KINDS:
             bad("fitness", f"choose {' or '.join(FITNESS_KINDS)}")
         if self.arch not in ARCHES:

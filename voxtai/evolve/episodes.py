@@ -149,7 +149,7 @@ def evaluate(individuals: list[Individual], config: EpisodeConfig) -> Evaluation
     start = time.perf_counter()
     sim = BatchSim(bodies, names=names, arch=config.arch, precision=config.precision, task=config.task)
     shapes = sorted({m.body.shape for m in sim.meshes})
-    if len(shapes) != 1 or shapes[0][0] * shapes[0][1] != arch.cells:
+    if not arch.takes(shapes):
         raise VoxtaiError(f"controllers expect bodies in one {arch.cells}-cell box (5x5); got {shapes}")
     query_times, bridge, run = run_episodes(sim, arch, torch.stack(genomes), config)
     score, dx, executed, reason = fitness_of(sim, config, run)
