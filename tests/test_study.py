@@ -121,7 +121,8 @@ def test_an_unfinished_study_carried_to_a_fresh_machine_finishes_to_the_same_rep
     result = CliRunner().invoke(app, ["publish", str(study), "--out", str(carry), "--unfinished",
                                       "--generation", "1", "--generation", "2"])
     assert result.exit_code == 0, result.output
-    assert not (carry / "fixed-worm-global").exists() and (carry / "fixed-worm-modular" / "FINISHED").exists()
+    assert (carry / "fixed-worm-modular" / "FINISHED").exists()  # the unfinished run travels as its logs
+    assert not (carry / "fixed-worm-global" / "FINISHED").exists() and (carry / "fixed-worm-global" / "fitness.csv").exists()
     assert (carry / "transfer" / "coopt" / "parts" / "sources0000.csv").exists()
     assert sorted(p.name for p in (carry / "coopt-global" / "genomes").iterdir()) == [
         "rep000_gen00001.npz", "rep000_gen00002.npz", "rep001_gen00001.npz", "rep001_gen00002.npz"]
@@ -141,6 +142,30 @@ def test_an_unfinished_study_carried_to_a_fresh_machine_finishes_to_the_same_rep
         carry / "coopt-global" / "genealogy.csv.gz").read_bytes()
 
 
+def test_a_study_whose_generations_grew_carries_its_runs_on_and_redoes_a_stale_transfer(tiny_study, tmp_path):
+    import shutil
+
+    config, out = tiny_study
+    study = tmp_path / "study"
+    shutil.copytree(out, study)
+    grown = tmp_path / "grown.toml"
+    grown.write_text(TINY.replace("[coopt]\nreps = 2\ngenerations = 2", "[coopt]\nreps = 2\ngenerations = 3")
+                     .replace("generations = [1, 2]", "generations = [1, 3]"))
+    result = CliRunner().invoke(app, ["study", "--config", str(grown), "--out", str(study)])
+    assert result.exit_code == 0, result.output
+    assert "coopt-modular: carried from 2 to 3 generations" in result.output and "computing it again" in result.output
+    assert result.output.count("finished earlier, skipped") == 4
+    for run in ("coopt-modular", "coopt-global"):
+        rows = (study / run / "fitness.csv").read_text().splitlines()
+        assert len(rows) == 1 + 2 * 4 and rows[:7] == (out / run / "fitness.csv").read_text().splitlines(), run
+    table = (study / "transfer" / "transfer.csv").read_text()
+    assert ",3,modular," in table and ",2,modular," not in table
+    shrunk = tmp_path / "shrunk.toml"
+    shrunk.write_text(TINY.replace("[coopt]\nreps = 2\ngenerations = 2", "[coopt]\nreps = 2\ngenerations = 1"))
+    result = CliRunner().invoke(app, ["study", "--config", str(shrunk), "--out", str(study)])
+    assert result.exit_code == 1 and "holds 3 generations" in result.output and "never cut" in result.output
+
+
 def test_publish_refuses_what_it_cannot_copy(tiny_study, tmp_path):
     _, out = tiny_study
     result = CliRunner().invoke(app, ["publish", str(out), "--out", str(tmp_path / "p"), "--generation", "1"])
@@ -151,7 +176,7 @@ def test_publish_refuses_what_it_cannot_copy(tiny_study, tmp_path):
     result = CliRunner().invoke(app, ["publish", str(running.parent), "--out", str(tmp_path / "p")])
     assert result.exit_code == 1 and "have not finished" in result.output and "--unfinished" in result.output
     result = CliRunner().invoke(app, ["publish", str(running.parent), "--out", str(tmp_path / "p"), "--unfinished"])
-    assert result.exit_code == 1 and "no run has finished yet" in result.output
+    assert result.exit_code == 1 and "no run has saved a generation yet" in result.output
 
 
 REPRO = Path(__file__).resolve().parent.parent / "results" / "repro"

@@ -283,7 +283,7 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
 
     from voxtai.sim.backend import use_backend
     from voxtai.evolve.config import RunConfig, load_config
-    from voxtai.experiments.launch import finished, split, tasks_of, write_manifest
+    from voxtai.experiments.launch import extend, finished, split, tasks_of, write_manifest
     from voxtai.runs.lock import DirectoryLock
     from voxtai.runs.runner import require_new_run_dir
 
@@ -295,11 +295,14 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
         if config.experiment != experiment:
             raise VoxtaiError(f"{out}: holds a {config.experiment} run; continue it with voxtai "
                               f"{config.experiment} --resume --out {out}")
-        changed = [k for k, v in overrides.items() if asdict(config).get(k) != v]
+        changed = [k for k, v in overrides.items() if asdict(config).get(k) != v and k != "generations"]
         if changed or config_file:
             flags = [FLAG_OF_KEY.get(k, "--" + k.replace("_", "-")) for k in changed]
-            raise VoxtaiError(f"{out}: a resumed run keeps its stored configuration; drop "
-                              f"{', '.join(flags) or '--config'}")
+            raise VoxtaiError(f"{out}: a resumed run keeps its stored configuration (only --generations may "
+                              f"grow); drop {', '.join(flags) or '--config'}")
+        if overrides.get("generations", config.generations) != config.generations:
+            tasks = extend(out, overrides["generations"])
+            console.print(f"{out}: carried from {config.generations} to {overrides['generations']} generations")
         if finished(tasks):
             console.print(f"{out}: this run has already finished; nothing to do")
             return
@@ -445,7 +448,8 @@ def _options(launcher, reps_per_task, workers, ray_address, partition, slurm_tim
     return LaunchOptions(launcher=launcher, reps_per_task=reps_per_task, workers=workers, ray_address=ray_address,
                          slurm_partition=partition, slurm_time_min=slurm_time, slurm_gpus=slurm_gpus)
 _OUT = typer.Option(None, "--out", help="run directory (default results/<experiment>-<controller>)")
-_RESUME = typer.Option(False, "--resume", help="continue the run in --out from its last checkpoint")
+_RESUME = typer.Option(False, "--resume", help="continue the run in --out from its last checkpoint (with a larger "
+                                               "--generations: carry it to that many)")
 
 
 @app.command()

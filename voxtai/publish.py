@@ -24,12 +24,13 @@ STUDY_FILES = ("report.md", "report.csv", "claims.md", "claims.csv", "transfer/t
 def publish(study: Path, out: Path, unfinished: bool = False, generations: tuple[int, ...] = ()) -> list[Path]:
     """Copy the kept files of `study` into `out` (a new or empty directory); returns them.
 
-    `unfinished`: a study still under way gives what it has finished so far, in the form
-    `voxtai study` continues from once copied back to the study's own path (its transfer slices
-    name their runs by that path): the finished runs with their FINISHED marker and their genomes
-    at `generations` too (the transfer's sampled generations), and every finished transfer slice.
-    Unfinished runs are left out (they start again). This carries a study that outlives one
-    machine's session, and never stands for its result."""
+    `unfinished`: a study still under way gives what it has done so far, in the form `voxtai
+    study` continues from once copied back to the study's own path (its transfer slices name
+    their runs by that path): the finished runs with their FINISHED marker, the logs of the
+    unfinished ones (the study rebuilds their state from them and goes on from their last whole
+    generation), their genomes at `generations` too (the transfer's sampled generations), and
+    every finished transfer slice. This carries a study that outlives one machine's session, and
+    never stands for its result."""
     study, out = Path(study), Path(out)
     runs = sorted(p.parent for p in study.rglob("config.toml"))
     if not runs:
@@ -39,8 +40,11 @@ def publish(study: Path, out: Path, unfinished: bool = False, generations: tuple
         pending = ", ".join(str(r.relative_to(study)) for r in runs if r not in done)
         raise VoxtaiError(f"{study}: run(s) {pending} have not finished; publish a complete study only "
                           f"(or --unfinished to carry what has finished)")
+    if unfinished:  # every run that has logged a generation
+        done = [r for r in runs if saved_generations(r)]
     if not done:
-        raise VoxtaiError(f"{study}: no run has finished yet; nothing to carry")
+        raise VoxtaiError(f"{study}: no run has {'saved a generation' if unfinished else 'finished'} yet; "
+                          f"nothing to carry")
     if out.exists() and any(out.iterdir()):
         raise VoxtaiError(f"{out}: exists and is not empty")
     written = []
@@ -51,7 +55,9 @@ def publish(study: Path, out: Path, unfinished: bool = False, generations: tuple
 
     for run in done:
         rel = run.relative_to(study)
-        for name in ("config.toml", "fitness.csv") + (("FINISHED",) if unfinished else ()):
+        finished = (run / "FINISHED").exists()
+        # the fitness log before the genealogy: a run still writing then has every generation of one in the other
+        for name in ("config.toml", "fitness.csv") + (("FINISHED",) if unfinished and finished else ()):
             copy(run / name, rel / name)
         if (run / "genealogy.csv").exists():
             atomic_write(out / rel / "genealogy.csv.gz", gzip.compress((run / "genealogy.csv").read_bytes(), mtime=0))

@@ -6,11 +6,14 @@ Study file (TOML): `controllers = [...]`, optionally `tasks = [...]` (every run 
 settings (keys of RunConfig; [fixed] runs one study per body in `bodies`, [joint] one study on
 all of them) and [transfer] with distances, neighbours, generations (co-opt generations to sample;
 default the last) and seed. A missing section is skipped. Re-running continues unfinished runs
-and skips finished ones, so an interrupted study resumes where it stopped.
+and skips finished ones, so an interrupted study resumes where it stopped; a section whose
+generations grew carries its runs on from where they ended.
 """
 
 from __future__ import annotations
 
+import csv
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -140,7 +143,7 @@ def run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable,
 
 
 def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announce: Callable[[str], None]) -> list[dict]:
-    from voxtai.experiments.launch import MANIFEST, read_manifest, split, tasks_of, write_manifest
+    from voxtai.experiments.launch import MANIFEST, extend, read_manifest, split, tasks_of, write_manifest
 
     tasks = []
     for name, config in plan.runs:
@@ -148,8 +151,14 @@ def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, annou
         if path.exists() and any(path.iterdir()):
             stored, existing = tasks_of(path)
             k = read_manifest(path)[1] if (path / MANIFEST).exists() else None
-            if stored != config or k != options.reps_per_task:
+            if config.starts(stored) and stored != config:
+                raise VoxtaiError(f"{path}: holds {stored.generations} generations, the study file asks for "
+                                  f"{config.generations}; a run is continued to more generations, never cut")
+            if not stored.starts(config) or k != options.reps_per_task:
                 raise VoxtaiError(f"{path}: holds a run with another configuration or grouping; use another --out")
+            if stored != config:
+                existing = extend(path, config.generations)
+                announce(f"{name}: carried from {stored.generations} to {config.generations} generations")
         else:
             if options.reps_per_task is not None:
                 write_manifest(path, config, options.reps_per_task)
@@ -173,15 +182,21 @@ def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path,
     from voxtai.experiments.transfer import merge_parts
 
     table = where / "transfer" / "transfer.csv"
+    t = transfer or {}
+    coopt = [out / n for n, c in runs if c.experiment == "coopt"]
+    fixed = [out / n for n, c in runs if c.experiment == "fixed" and len(c.bodies) == 1]
+    groups = [([g for r in group for g in _run_dirs(r)], generations)
+              for group, generations in ((coopt, t.get("generations") or None), (fixed, None))]
+    if transfer and table.exists() and _sources_of_table(table, out) != _sources_of_plan(groups, out):
+        announce(f"transfer: {table} holds other sources than the study's runs now give (a run carried to more "
+                 f"generations, or other generations sampled); computing it again")
+        for name in ("coopt", "fixed"):
+            shutil.rmtree(where / "transfer" / name, ignore_errors=True)
+        table.unlink()
     if transfer and not table.exists():
-        t = transfer
-        coopt = [out / n for n, c in runs if c.experiment == "coopt"]
-        fixed = [out / n for n, c in runs if c.experiment == "fixed" and len(c.bodies) == 1]
         parts = []
-        for group, generations in ((coopt, t["generations"] or None), (fixed, None)):
-            group_dirs = [g for r in group for g in _run_dirs(r)]
+        for (group_dirs, generations), name in zip(groups, ("coopt", "fixed")):
             if group_dirs:
-                name = "coopt" if group is coopt else "fixed"
                 jobs = split_transfer(group_dirs, generations, t["distances"], t["neighbours"], (0, 1), t["seed"],
                                       where / "transfer" / name, options.reps_per_task, options.workers)
                 announce(f"transfer ({name}): {len(jobs)} task(s) for {len(group_dirs)} run(s)")
@@ -190,6 +205,26 @@ def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path,
                                 run_local=lambda job: run_transfer_task(job, progress=report))
         merge_parts([Path(p) for p in parts], table)
     return plot_results([where], where / "figures", where)
+
+
+def _sources_of_table(table: Path, out: Path) -> set[tuple[str, int, int]]:
+    """(run, repetition, generation) of every source a transfer table holds, the run named by its
+    place in the study (tables name runs by path, published ones relative to the study)."""
+    with open(table, newline="") as f:
+        return {(_within(Path(r["run"]), out), int(r["rep"]), int(r["generation"])) for r in csv.DictReader(f)}
+
+
+def _sources_of_plan(groups: list[tuple[list[Path], list[int] | None]], out: Path) -> set[tuple[str, int, int]]:
+    from voxtai.experiments.transfer import load_sources
+
+    return {(_within(s.run, out), s.rep, s.generation)
+            for dirs, generations in groups for d in dirs for s in load_sources(d, generations)}
+
+
+def _within(run: Path, out: Path) -> str:
+    run = run if run.is_absolute() else out / run
+    return run.resolve().relative_to(out.resolve()).as_posix() if run.resolve().is_relative_to(out.resolve()) \
+        else run.as_posix()
 
 
 def _sources_monitor(report: Callable[[float, int], None]) -> Callable[[list], None]:

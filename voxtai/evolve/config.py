@@ -118,6 +118,12 @@ class RunConfig:
             bad("generations", "code_generations leaves no generation to run")
         return self
 
+    def starts(self, other: "RunConfig") -> bool:
+        """A run of this configuration is the beginning of a run of `other`: the same run, or one
+        that `other` continues to more generations (every generation's draws are the same)."""
+        return self == other or (self.generations < other.generations
+                                 and self.replace(generations=other.generations) == other)
+
     def replace(self, **changes: Any) -> "RunConfig":
         """A copy with `changes` applied (None values are ignored), type-checked."""
         data = dataclasses.asdict(self)
@@ -167,11 +173,44 @@ def read_toml(path: Path, what: str = "config") -> dict[str, Any]:
         raise VoxtaiError(f"{path}: not valid TOML ({exc})") from None
 
 
+EXTENDED = "extended"  # config.toml's record of a run's extensions, one [[extended]] table each
+
+
+@dataclass(frozen=True)
+class Extension:
+    """A run carried from one length to a longer one (`voxtai coopt --resume --generations N`)."""
+
+    from_generations: int
+    to_generations: int
+    at: str  # when, UTC, ISO 8601
+
+
+def _extensions(data: dict[str, Any], source: str) -> list[Extension]:
+    value = data.pop(EXTENDED, [])
+    want = {f.name: f.type for f in fields(Extension)}
+    if not isinstance(value, list) or not all(isinstance(e, dict) and set(e) == set(want) for e in value):
+        raise VoxtaiError(f"{source}: [[{EXTENDED}]] entries need exactly {', '.join(want)}")
+    out = []
+    for e in value:
+        if not (isinstance(e["from_generations"], int) and isinstance(e["to_generations"], int)
+                and isinstance(e["at"], str) and 0 < e["from_generations"] < e["to_generations"]):
+            raise VoxtaiError(f"{source}: [[{EXTENDED}]] {e!r}: from_generations < to_generations, and a time")
+        out.append(Extension(**e))
+    return out
+
+
 def load_config(path: Path) -> RunConfig:
-    return from_dict(read_toml(path), str(path))
+    return load_config_history(path)[0]
 
 
-def to_toml(config: RunConfig) -> str:
+def load_config_history(path: Path) -> tuple[RunConfig, list[Extension]]:
+    """A run's configuration and the extensions that brought it to its length."""
+    data = read_toml(path)
+    history = _extensions(data, str(path))
+    return from_dict(data, str(path)), history
+
+
+def to_toml(config: RunConfig, history: list[Extension] = ()) -> str:
     lines = []
     for f in fields(RunConfig):
         v = getattr(config, f.name)
@@ -186,4 +225,7 @@ def to_toml(config: RunConfig) -> str:
         else:
             text = repr(v)
         lines.append(f"{f.name} = {text}")
+    for e in history:
+        lines += ["", f"[[{EXTENDED}]]", f"from_generations = {e.from_generations}",
+                  f"to_generations = {e.to_generations}", f'at = "{e.at}"']
     return "\n".join(lines) + "\n"

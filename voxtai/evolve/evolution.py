@@ -13,6 +13,7 @@ The loop is ask/tell: `ask` makes a repetition's newcomers, `tell` hands their f
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 import torch
@@ -112,6 +113,24 @@ class Evolution:
             m.fitness = float(f)
             m.body_fitness = tuple(float(x) for x in bf if not np.isnan(x))
         return result
+
+    # ---- one generation of every repetition ----
+    def generation(self, reps: list[Repetition], generation: int,
+                   evaluate: Callable[[list[list[Member]]], Evaluation | None] | None = None
+                   ) -> tuple[list[list[Member]], list[list[bool]], Evaluation | None]:
+        """Generation 0 (random individuals, ranked) or one ask/evaluate/tell round; returns each
+        repetition's new individuals, which of them survived, and the evaluation. `evaluate`
+        replaces the episodes (a run rebuilt from its logs hands back the logged fitness)."""
+        evaluate = evaluate or self.evaluate
+        if generation == 0:
+            batches = [self.initial(rep) for rep in reps]
+            result = evaluate(batches)
+            for rep, batch in zip(reps, batches):
+                rep.members = sorted(batch, key=lambda m: -m.fitness)
+            return batches, [[True] * len(b) for b in batches], result
+        batches = [self.ask(rep, generation) for rep in reps]
+        result = evaluate(batches)
+        return batches, [self.tell(rep, batch) for rep, batch in zip(reps, batches)], result
 
     # ---- tell ----
     def tell(self, rep: Repetition, newcomers: list[Member]) -> list[bool]:

@@ -91,8 +91,9 @@ def open_task(task: Task):
     config = task.run_config
     if out.exists() and (out / "config.toml").exists():
         run = Run.open(out)
-        if run.config != config:
+        if not run.config.starts(config):
             raise VoxtaiError(f"{out}: holds a run with another configuration")
+        run.extend(config.generations)  # a group of a run carried to more generations
     else:
         if out.exists() and any(out.iterdir()):
             raise VoxtaiError(f"{out}: not empty and not a run directory")
@@ -132,6 +133,29 @@ def tasks_of(out: Path) -> tuple[RunConfig, list[Task]]:
         config, k = read_manifest(out)
         return config, split(config, out, k)
     raise VoxtaiError(f"{out}: not a voxtai run directory (no config.toml or {MANIFEST})")
+
+
+def extend(out: Path, generations: int) -> list[Task]:
+    """Carry the run in `out` to `generations` (its groups follow as their tasks open); its tasks."""
+    from voxtai.runs.lock import DirectoryLock
+    from voxtai.runs.runner import Run
+
+    out = Path(out)
+    config, _ = tasks_of(out)
+    if (out / "config.toml").exists():
+        Run.open(out).extend(generations)
+    elif generations < config.generations:
+        raise VoxtaiError(f"{out}: the run has {config.generations} generations; it can be continued to "
+                          f"more, never cut to {generations}")
+    elif generations > config.generations:
+        with DirectoryLock(out):  # the manifest first: a group left behind by a kill follows when it opens
+            stored, k = read_manifest(out)
+            write_manifest(out, stored.replace(generations=generations), k)
+    tasks = tasks_of(out)[1]
+    for task in tasks:
+        if (Path(task.out) / "config.toml").exists():
+            open_task(task)
+    return tasks
 
 
 def finished(tasks: list[Task]) -> bool:

@@ -124,11 +124,11 @@ def load(path: Path, config: RunConfig) -> tuple[int, list[Repetition], dict[str
         stored = from_dict(r.field(meta, "config", dict), f"{path} (its configuration)")
     except VoxtaiError as exc:
         raise r.error(f"its configuration does not load ({exc})") from None
-    if stored != config:
+    if not stored.starts(config):  # a run carried to more generations continues its last checkpoint
         raise r.error("written under another configuration than this run's config.toml")
     generation = r.field(meta, "generation", int)
-    if not 0 <= generation <= config.total_generations:
-        raise r.error(f"generation {generation} outside 0..{config.total_generations}")
+    if not 0 <= generation <= stored.total_generations:
+        raise r.error(f"generation {generation} outside 0..{stored.total_generations}")
     reps_meta = r.field(meta, "reps", list)
     n_reps, pop = config.reps, config.population
     if len(reps_meta) != n_reps:

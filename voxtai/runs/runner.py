@@ -13,16 +13,24 @@ DIR/
   checkpoint.npz     population, RNG states and log marks (data only, see checkpoint.py), written
                      atomically at generation 0, every checkpoint_every generations and at the end
   .lock              held by the one process that writes the directory (see lock.py)
+  extended/gen{G}/   what a run that ended at generation G held and a longer run does not (its
+                     final populations, a last genome off the save_every grid), kept when it is
+                     carried to more generations
 A run killed at any point and resumed with --resume ends with files identical to an uninterrupted
 run. Resume checks the logs against the checkpoint: rows written after it are dropped; a log that is
-missing, shorter or different from what the checkpoint recorded is refused, never padded.
+missing, shorter or different from what the checkpoint recorded is refused, never padded. A run
+carried to more generations (`extend`) ends with the logs, genomes and final populations of a run
+that asked for them from the start. A run without a checkpoint (a published copy: config.toml,
+fitness.csv, genealogy.csv.gz) is rebuilt from its logs (rebuild.py) before it continues.
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import shutil
 import time
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
@@ -31,11 +39,12 @@ import numpy as np
 from voxtai.runs import checkpoint
 from voxtai.sim.backend import use_backend
 from voxtai.sim.body import body_to_string
-from voxtai.evolve.config import RunConfig, load_config, to_toml
+from voxtai.evolve.config import Extension, RunConfig, load_config, load_config_history, to_toml
 from voxtai.errors import VoxtaiError
 from voxtai.evolve.evolution import Evolution, Member, Repetition
 from voxtai.files import atomic_write, npz_bytes
 from voxtai.runs.lock import LOCK_NAME, DirectoryLock
+from voxtai.runs.rebuild import rebuild
 
 FITNESS_HEADER = ["rep", "gen", "best", "mean", "median"]
 GENEALOGY_HEADER = ["rep", "gen", "id", "parent", "mutation", "fitness", "parent_fitness", "survived",
@@ -45,6 +54,24 @@ LOGS = ("fitness.csv", "genealogy.csv")
 
 def _fmt(x: float) -> str:
     return repr(float(x))
+
+
+def genealogy_rows(rep: Repetition, members: list[Member], survived: list[bool]) -> list[list]:
+    return [[rep.index, m.born, m.id, m.parent, m.kind, _fmt(m.fitness), _fmt(m.parent_fitness), int(s),
+             body_to_string(m.body) if m.body is not None else "",
+             ";".join(_fmt(x) for x in m.body_fitness)] for m, s in zip(members, survived)]
+
+
+def fitness_rows(generation: int, reps: list[Repetition]) -> list[list]:
+    rows = []
+    for rep in reps:
+        f = np.array([m.fitness for m in rep.members])
+        rows.append([rep.index, generation, _fmt(f.max()), _fmt(f.mean()), _fmt(np.median(f))])
+    return rows
+
+
+def genome_name(rep: int, generation: int) -> str:
+    return f"rep{rep:03d}_gen{generation:05d}.npz"
 
 
 def require_new_run_dir(out: Path) -> None:
@@ -114,29 +141,72 @@ class Run:
         for name, header in zip(LOGS, (FITNESS_HEADER, GENEALOGY_HEADER)):
             atomic_write(self.out / name, (",".join(header) + "\n").encode())
 
-    def _genealogy_rows(self, rep: Repetition, members: list[Member], survived: list[bool]) -> list[list]:
-        return [[rep.index, m.born, m.id, m.parent, m.kind, _fmt(m.fitness), _fmt(m.parent_fitness), int(s),
-                 body_to_string(m.body) if m.body is not None else "",
-                 ";".join(_fmt(x) for x in m.body_fitness)] for m, s in zip(members, survived)]
+    def saves(self, generation: int) -> bool:
+        """Whether the best genomes of `generation` are saved (every save_every and the last)."""
+        return generation % self.config.save_every == 0 or generation == self.config.total_generations
 
     def _log_generation(self, generation: int, reps: list[Repetition]) -> None:
-        rows = []
-        for rep in reps:
-            f = np.array([m.fitness for m in rep.members])
-            rows.append([rep.index, generation, _fmt(f.max()), _fmt(f.mean()), _fmt(np.median(f))])
-        self._append("fitness.csv", rows)
-        last = generation == self.config.total_generations
-        if generation % self.config.save_every == 0 or last:
+        self._append("fitness.csv", fitness_rows(generation, reps))
+        if self.saves(generation):
             (self.out / "genomes").mkdir(exist_ok=True)
             for rep in reps:
-                self._save_member(self.out / "genomes" / f"rep{rep.index:03d}_gen{generation:05d}.npz",
-                                  rep.members[0], generation, rep.index)
+                atomic_write(self.out / "genomes" / genome_name(rep.index, generation),
+                             self.champion_bytes(rep, generation))
 
-    def _save_member(self, path: Path, m: Member, generation: int, rep: int) -> None:
+    def champion_bytes(self, rep: Repetition, generation: int) -> bytes:
+        """The saved-genome file of a repetition's best individual after `generation`."""
+        m = rep.members[0]
         bodies = np.stack([m.body]) if m.body is not None else np.stack(self.evolution.fixed_bodies)
-        atomic_write(path, npz_bytes(genome=m.genome.double().numpy(), bodies=bodies, fitness=m.fitness,
-                                      body_fitness=np.array(m.body_fitness), id=m.id, generation=generation,
-                                      rep=rep, controller=self.config.controller))
+        return npz_bytes(genome=m.genome.double().numpy(), bodies=bodies, fitness=m.fitness,
+                         body_fitness=np.array(m.body_fitness), id=m.id, generation=generation,
+                         rep=rep.index, controller=self.config.controller)
+
+    # ---- carrying a run to more generations ----
+    def extend(self, generations: int) -> bool:
+        """Carry the run (finished or not) to `generations`, recorded in config.toml; the next
+        `run` continues from its last checkpoint to the same files as a run that asked for that
+        many from the start. Returns False when the run already has that length."""
+        cfg = self.config
+        if generations < cfg.generations:
+            raise VoxtaiError(f"{self.out}: the run has {cfg.generations} generations; it can be continued to "
+                              f"more, never cut to {generations}")
+        if generations == cfg.generations:
+            return False
+        longer = cfg.replace(generations=generations)
+        with self._disk_errors(), self.lock:
+            stored, history = load_config_history(self.out / "config.toml")
+            if stored != cfg:
+                raise VoxtaiError(f"{self.out}: its config.toml changed while it was opened; run the command again")
+            self._keep_end()
+            # FINISHED goes before the new length is written: a kill in between leaves a run that
+            # simply ends again where it was
+            (self.out / "FINISHED").unlink(missing_ok=True)
+            when = datetime.now(timezone.utc).isoformat(timespec="seconds")
+            atomic_write(self.out / "config.toml",
+                         to_toml(longer, [*history, Extension(cfg.generations, generations, when)]).encode())
+        self.config, self.evolution = longer, Evolution(longer)
+        return True
+
+    def _keep_end(self) -> None:
+        """Copy what the run holds at its end and a longer run would not into extended/gen{G}/."""
+        last = self.config.total_generations
+        keep = self.out / "extended" / f"gen{last:05d}"
+        ends = sorted((self.out / "final").glob("rep*.npz")) if (self.out / "final").is_dir() else []
+        if last % self.config.save_every:
+            ends += sorted((self.out / "genomes").glob(f"rep*_gen{last:05d}.npz"))
+        for path in ends:
+            atomic_write(keep / path.parent.name / path.name, path.read_bytes())
+
+    def _tidy(self, generation: int) -> None:
+        """Remove what an uninterrupted run would not hold after `generation` (before its end):
+        genomes past it or off the save_every grid, final populations."""
+        if generation == self.config.total_generations:
+            return
+        shutil.rmtree(self.out / "final", ignore_errors=True)
+        for path in (self.out / "genomes").glob("rep*_gen*.npz") if (self.out / "genomes").is_dir() else []:
+            g = int(path.stem.split("_gen")[1])
+            if g > generation or g % self.config.save_every:
+                path.unlink()
 
     # ---- checkpoints ----
     def _checkpoint(self, generation: int, reps: list[Repetition]) -> None:
@@ -146,14 +216,20 @@ class Run:
     def _restore(self) -> tuple[int, list[Repetition]]:
         checkpoint.refuse_legacy(self.out)
         path = self.out / checkpoint.NAME
-        if not path.exists():  # killed before the first checkpoint: start the logs afresh
-            self._header_only()
-            return -1, []
+        if not path.exists():  # a published copy, or killed before the first checkpoint
+            generation, reps = rebuild(self)
+            if generation < 0:
+                self._header_only()
+                return -1, []
+            self._checkpoint(generation, reps)
+            self._tidy(generation)
+            return generation, reps
         generation, reps, marks = checkpoint.load(path, self.config)
         self._check_logs(generation, marks)
         for name in LOGS:  # drop rows written after the checkpoint
             with open(self.out / name, "r+b") as f:
                 f.truncate(marks[name]["size"])
+        self._tidy(generation)
         return generation, reps
 
     def _check_logs(self, generation: int, marks: dict[str, dict]) -> None:
@@ -224,21 +300,11 @@ class Run:
         (self.out / "RUNNING").touch()
         cfg = self.config
         done, reps = self._resume_point
-        if done < 0:  # generation 0: random individuals
-            indices = range(cfg.first_rep, cfg.first_rep + cfg.reps)
-            reps = [Repetition.start(k, cfg.seed + k) for k in indices]
-            batches = [self.evolution.initial(rep) for rep in reps]
-            started = time.perf_counter()
-            result = self.evolution.evaluate(batches)
-            for rep, batch in zip(reps, batches):
-                rep.members = sorted(batch, key=lambda m: -m.fitness)
-            done = 0
-            self._record(0, reps, batches, [[True] * len(b) for b in batches], result, started, progress)
+        if done < 0:
+            reps = self.new_repetitions()
         for generation in range(done + 1, cfg.total_generations + 1):
             started = time.perf_counter()
-            batches = [self.evolution.ask(rep, generation) for rep in reps]
-            result = self.evolution.evaluate(batches)
-            survived = [self.evolution.tell(rep, batch) for rep, batch in zip(reps, batches)]
+            batches, survived, result = self.evolution.generation(reps, generation)
             self._record(generation, reps, batches, survived, result, started, progress)
         (self.out / "final").mkdir(exist_ok=True)
         for rep in reps:
@@ -251,13 +317,17 @@ class Run:
         (self.out / "FINISHED").touch()
         (self.out / "RUNNING").unlink(missing_ok=True)
 
+    def new_repetitions(self) -> list[Repetition]:
+        cfg = self.config
+        return [Repetition.start(k, cfg.seed + k) for k in range(cfg.first_rep, cfg.first_rep + cfg.reps)]
+
     def _record(self, generation: int, reps: list[Repetition], batches: list[list[Member]],
                 survived: list[list[bool]], result, started: float, progress) -> None:
         """Logs, saved genomes and (generation 0, every checkpoint_every and the last) a checkpoint
         for a generation whose survivors are selected."""
         rows = []
         for rep, batch, s in zip(reps, batches, survived):
-            rows += self._genealogy_rows(rep, batch, s)
+            rows += genealogy_rows(rep, batch, s)
         self._append("genealogy.csv", rows)
         self._log_generation(generation, reps)
         cfg = self.config
