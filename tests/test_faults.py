@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -260,6 +261,9 @@ def files(tmp_path):
     (d / "nan.toml").write_text("controller_sigma = nan\n")
     (d / "cuda.toml").write_text('arch = "cuda"\n')
     (d / "afile").write_text("x")
+    (d / "empty.txt").write_text("")
+    (d / "good_study.toml").write_text("controllers = ['modular']\n[coopt]\nreps = 1\ngenerations = 1\n")
+    (d / "huge.txt").write_text("1e20 3 3\n3 3 3\n")
     np.save(d / "complex_body.npy", np.full((5, 5), 3 + 0j))
     np.save(d / "complex_genome.npy", np.ones(6657) * 1j)
     np.save(d / "string_genome.npy", np.array(["1.0"] * 6657))
@@ -303,14 +307,26 @@ BAD_INPUT = [
     (["study", "--config", "{d}/bad_transfer.toml", "--out", "{d}/s"], "neighbours = 'many'"),
     (["transfer", "{d}", "--distance", "5000", "--out", "{d}/t"], "takes 1..1000"),
     (["transfer", "{d}", "--out", "{d}/afile"], "not a directory"),
+    (["evaluate", "--body", "biped", "--controller", "modular", "--seed", str(2**70)], "2**63 - 1"),
+    (["transfer", "{d}", "--seed", "-1", "--out", "{d}/t"], "2**63 - 1"),
+    (["evaluate", "--body", "{d}/empty.txt", "--controller", "modular"], "the body file is empty"),
+    (["evaluate", "--body", "{d}/huge.txt", "--controller", "modular"], "material(s) 1e+20 outside 0..4"),
+    (["plot", "{d}/garbage_fitness", "--out", "{d}/afile"], "afile: exists and is not a directory"),
+    (["render", "{d}/small_body_genome.npz", "--out", "{d}/afile/x.png"], "afile: exists and is not a directory"),
+    (["replay", "{d}/pos1d.npz", "--out", "{d}/afile"], "afile: exists and is not a directory"),
+    (["study", "--config", "{d}/good_study.toml", "--out", "{d}/afile"], "afile: exists and is not a directory"),
+    (["publish", "{d}", "--out", "{d}/afile"], "afile: exists and is not a directory"),
 ]
 
 
 @pytest.mark.parametrize("args, message", BAD_INPUT, ids=[" ".join(a[:2])[:40] + f" {i}" for i, (a, _) in
                                                            enumerate(BAD_INPUT)])
 def test_bad_input_gets_one_line_and_leaves_nothing_behind(files, capsys, args, message):
-    line = one_line_error(*cli(capsys, *[a.format(d=files) for a in args]))
+    with warnings.catch_warnings(record=True) as caught:  # a library's warning would print before the line
+        warnings.simplefilter("always")
+        line = one_line_error(*cli(capsys, *[a.format(d=files) for a in args]))
     assert message in line
+    assert not [w for w in caught if "taichi" not in w.filename], [str(w.message) for w in caught]
     for made in ("o", "r", "p", "s", "t"):  # a refused start leaves no directory
         assert not (files / made).exists(), made
 

@@ -20,10 +20,11 @@ from rich.table import Table
 from rich.text import Text
 
 from voxtai.errors import VoxtaiError
+from voxtai.files import check_output_dir
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Batched EvoGym simulation (Walker-v0 and 17 other fixed-terrain tasks) for co-optimising "
-                       "soft-robot bodies and controllers.")
+                       "soft-robot bodies and controllers. Start with `voxtai study --config configs/smoke.toml`.")
 console = Console()
 _debug = False  # --debug: let unexpected exceptions through with their traceback
 
@@ -82,6 +83,7 @@ def replay(
     """Replay recorded actions (one batch per task) and compare with EvoGym's recordings."""
     from voxtai.sim.replay import load_case, parity, replay as run_replay, save_trajectory
 
+    check_output_dir(out)
     loaded = [load_case(c, task) for c in cases]
     names = [c.name for c in loaded]
     if len(set(names)) != len(names):
@@ -251,6 +253,7 @@ def evaluate(
     from voxtai.sim.mesh import VOXEL_SIZE
     from voxtai.sim.worlds import check_start, load_world
 
+    _check_seed(seed)
     config = EpisodeConfig(controller=controller, steps=steps, fitness=fitness, arch=arch, precision=precision,
                            task=task)
     bodies = [load_body(b) for b in body]
@@ -271,6 +274,13 @@ def evaluate(
         table.add_row(name, f"{result.body_fitness[0, k]:.4f}", f"{result.distance[0, k] / VOXEL_SIZE:.3f}",
                       str(result.steps[0, k]), str(result.reason[0, k]))
     console.print(table)
+
+
+def _check_seed(seed: int) -> None:
+    from voxtai.evolve.config import MAX_SEED
+
+    if not 0 <= seed <= MAX_SEED:
+        raise VoxtaiError(f"--seed {seed}: a seed is an integer from 0 to 2**63 - 1")
 
 
 FLAG_OF_KEY = {"bodies": "--body"}  # run configuration keys whose option is named otherwise
@@ -538,8 +548,8 @@ def transfer(
         raise VoxtaiError(f"--neighbours takes 1..{MAX_NEIGHBOURS:,}, got {neighbours}")
     if not set(shots) <= {0, 1} or not shots:
         raise VoxtaiError("--shots takes 0 and/or 1")
-    if out.exists() and not out.is_dir():
-        raise VoxtaiError(f"{out}: exists and is not a directory; choose another --out")
+    check_output_dir(out)
+    _check_seed(seed)
     if task is not None:
         from voxtai.evolve.config import load_config
 
@@ -620,7 +630,7 @@ def plot(
     """The paper's Figures 3, 6-10 and the statistics report from whichever results are present."""
     from voxtai.study import plot_results
 
-    made = plot_results(results, out, out)
+    made = plot_results(results, check_output_dir(out), out)
     console.print(f"{len(made['runs'])} run(s), {len(made['tables'])} transfer table(s): "
                   f"{len(made['figures'])} figure files and {made['report']}")
 
@@ -662,6 +672,9 @@ def render(
         raise VoxtaiError(f"{out}: --out must end in .png (strip) or .gif (animation)")
     if interval < 1:
         raise VoxtaiError("--interval must be at least 1")
+    if out.is_dir():
+        raise VoxtaiError(f"{out}: is a directory; --out names the .png or .gif file to write")
+    check_output_dir(out.parent)
     body, controller, genome = load_individual(source, generation, rep)
     settings = run_settings(source)
     if task is not None:
@@ -719,6 +732,24 @@ def expand_multi_value(argv: List[str]) -> List[str]:
                 out += [token, argv[i]]
                 i += 1
     return out
+
+
+# The order a user meets the commands in: a study and its parts, the results, then the tools.
+COMMAND_ORDER = ("study", "coopt", "fixed", "transfer", "plot", "render", "publish", "evaluate", "tasks", "replay",
+                 "bench")
+app.registered_commands.sort(key=lambda c: COMMAND_ORDER.index(c.callback.__name__))
+
+
+def _flags_without_a_type() -> None:
+    """typer's rich help prints a value type beside every option, `<bool>` beside a flag too,
+    which reads as if `--debug` took a value; a flag gets none."""
+    from typer.core import TyperOption
+
+    typed = TyperOption.display_type_rich
+    TyperOption.display_type_rich = lambda self, ctx: None if self.is_flag else typed(self, ctx)
+
+
+_flags_without_a_type()
 
 
 def main(argv: Optional[List[str]] = None):

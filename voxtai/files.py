@@ -44,3 +44,16 @@ def require_input_file(path: Path, what: str, max_bytes: int, name: str | None =
     if size > max_bytes:
         raise VoxtaiError(f"{name}: {size:,} bytes is too large for a {what}")
     return path
+
+
+def check_output_dir(path: Path, flag: str = "--out") -> Path:
+    """`path` as a place for a directory of results: one, or nothing yet (no file in the way),
+    or a one-line error; nothing is made here, so a refusal later leaves nothing behind."""
+    path = Path(path)
+    for p in (path, *path.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise VoxtaiError(f"{path}: {'exists' if p == path else f'{p} exists'} and is not a directory; "
+                                  f"choose another {flag}")
+            break
+    return path

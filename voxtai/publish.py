@@ -15,7 +15,7 @@ import io
 from pathlib import Path
 
 from voxtai.errors import VoxtaiError
-from voxtai.files import atomic_write
+from voxtai.files import atomic_write, check_output_dir
 from voxtai.experiments.transfer import saved_generations
 
 STUDY_FILES = ("report.md", "report.csv", "claims.md", "claims.csv", "transfer/transfer.csv")
@@ -31,7 +31,7 @@ def publish(study: Path, out: Path, unfinished: bool = False, generations: tuple
     generation), their genomes at `generations` too (the transfer's sampled generations), and
     every finished transfer slice. This carries a study that outlives one machine's session, and
     never stands for its result."""
-    study, out = Path(study), Path(out)
+    study, out = Path(study), check_output_dir(out)
     runs = sorted(p.parent for p in study.rglob("config.toml"))
     if not runs:
         raise VoxtaiError(f"{study}: holds no run directories")

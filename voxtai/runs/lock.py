@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from voxtai.errors import VoxtaiError
+from voxtai.files import check_output_dir
 
 LOCK_NAME = ".lock"
 
@@ -32,6 +33,7 @@ class DirectoryLock:
     def acquire(self) -> "DirectoryLock":
         if self.held:
             return self
+        check_output_dir(self.directory)  # a file in the way is one line naming it
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)

@@ -8,6 +8,7 @@ A body is an integer matrix, row 0 at the top, with materials 0 (empty), 1 (rigi
 from __future__ import annotations
 
 import functools
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -102,10 +103,10 @@ def validate_body(body, name: str = "body", shape: tuple[int, int] | None = None
     if arr.dtype.kind not in "iuf" or not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
         raise VoxtaiError(f"{name}: materials must be integers 0..4 (got {arr.dtype} values)"
                           if arr.dtype.kind not in "iuf" else f"{name}: materials must be integers 0..4")
-    arr = arr.astype(np.int64)
-    if arr.min() < 0 or arr.max() >= N_MATERIALS:
+    if arr.min() < 0 or arr.max() >= N_MATERIALS:  # before the cast, which would wrap values like 1e20
         bad = sorted(set(arr[(arr < 0) | (arr >= N_MATERIALS)].tolist()))
-        raise VoxtaiError(f"{name}: material(s) {bad} outside 0..4")
+        raise VoxtaiError(f"{name}: material(s) {', '.join(f'{b:g}' for b in bad[:5])} outside 0..4")
+    arr = arr.astype(np.int64)
     if not np.any(arr != EMPTY):
         raise VoxtaiError(f"{name}: the body has no voxels")
     if not is_connected(arr):
@@ -158,9 +159,13 @@ def load_body(spec: str) -> np.ndarray:
                 arr = np.array(json.loads(path.read_text()))
             else:
                 text = path.read_text().strip()
+                if not text:
+                    raise VoxtaiError(f"{spec}: the body file is empty")
                 if "/" in text or "\n" not in text and text.isdigit():
                     return body_from_string(text, spec)
-                arr = np.loadtxt(path, dtype=float, delimiter="," if "," in text else None, ndmin=2)
+                with warnings.catch_warnings():  # numpy's warnings become this one line, not a second message
+                    warnings.simplefilter("error")
+                    arr = np.loadtxt(path, dtype=float, delimiter="," if "," in text else None, ndmin=2)
         except VoxtaiError:
             raise
         except Exception as exc:  # malformed file of any kind: name it, no traceback
