@@ -16,6 +16,8 @@ from voxtai.analysis.stats import (CONVERGENCE_LEVELS, PLATEAU_GAIN, PLATEAU_WIN
                                    convergence_generation, plateau_share, ranksum_p, transfer_groups)
 
 ALPHA = 0.05
+EQUIVALENCE = 0.10  # a "comparable" claim's margin: means within 10 % of the pooled mean (TOST)
+INTERIM = 500  # the study's earlier length: co-optimisation claims are quoted there and at the end
 FIXED_BODIES = ("biped", "worm", "triped", "block")
 PAPER_CONVERGENCE = {0.80: (439.84, 709.61), 0.90: (1001.74, 1466.28), 0.95: (1379.71, 1786.89),
                      0.99: (2710.06, 3059.37)}
@@ -59,11 +61,31 @@ def _larger(a, b) -> tuple[str, float]:
     return ("not shown (direction holds, not significant)" if up else "not shown"), p
 
 
-def _comparable(a, b) -> tuple[str, float]:
+def tost_p(a, b, margin: float) -> float:
+    """Two one-sided Welch t-tests that the means differ by less than `margin` (TOST): small when
+    the groups are shown equivalent, not merely not shown different."""
+    a, b = _clean(a), _clean(b)
+    if len(a) < 2 or len(b) < 2 or not margin > 0:
+        return float("nan")
+    above = sps.ttest_ind(a + margin, b, equal_var=False, alternative="greater").pvalue
+    below = sps.ttest_ind(a - margin, b, equal_var=False, alternative="less").pvalue
+    return float(max(above, below))
+
+
+def _comparable(a, b) -> tuple[str, float, str]:
+    """Verdict on "a and b are comparable": a difference (rank-sum p < ALPHA) contradicts it; the
+    absence of one supports it only through an equivalence test within EQUIVALENCE of the mean."""
     p = ranksum_p(a, b)
     if not np.isfinite(p):
-        return "not run", p
-    return ("holds" if p >= ALPHA else "contradicted"), p
+        return "not run", p, ""
+    if p < ALPHA:
+        return "contradicted", p, ""
+    margin = EQUIVALENCE * float(np.mean(np.concatenate([_clean(a), _clean(b)])))
+    tost = tost_p(a, b, margin)
+    within = f"TOST within +-{EQUIVALENCE:.0%} of the mean ({_num(margin)}): p = {_p(tost)}"
+    if np.isfinite(tost) and tost < ALPHA:
+        return "holds (equivalent)", p, within
+    return f"no difference found at n = {_n(a, b)}", p, f"not shown equivalent: {within}"
 
 
 def _described(held: bool) -> str:
@@ -83,6 +105,27 @@ def _n(mod, glob) -> str:
     return f"{len(_clean(mod))} vs {len(_clean(glob))}"
 
 
+def _champion_claims(section: str, fm: np.ndarray, fg: np.ndarray, at: str) -> list[Claim]:
+    """The 4.1 rows on the champions of one generation (`at` names it)."""
+    out = []
+    verdict, p = _larger(fm, fg)
+    out.append(Claim(section, f"modular champions fitter (mean), {at}", "10.42 vs 9.67 (p = 0.0016)", _pair(fm, fg),
+                     _n(fm, fg), p, verdict, f"the paper's at generation {PAPER_GENERATIONS}"))
+    out.append(Claim(section, f"higher median, {at}", "modular higher",
+                     f"{_num(np.median(fm))} vs {_num(np.median(fg))}", _n(fm, fg),
+                     verdict=_described(np.median(fm) > np.median(fg))))
+    lo_hi = (fm.min() > fg.min(), fm.max() > fg.max())
+    out.append(Claim(section, f"higher minimum and maximum, {at}", "[6.51, 12.5] vs [4.73, 12.23]",
+                     f"[{_num(fm.min())}, {_num(fm.max())}] vs [{_num(fg.min())}, {_num(fg.max())}]", _n(fm, fg),
+                     verdict="holds" if all(lo_hi) else "partly (minimum only)" if lo_hi[0]
+                     else "partly (maximum only)" if lo_hi[1] else "does not hold"))
+    qm, qg = np.percentile(fm, [25, 75]), np.percentile(fg, [25, 75])
+    out.append(Claim(section, f"smaller spread (interquartile range), {at}", "[9.1, 11.5] vs [7.9, 11.2]",
+                     f"[{_num(qm[0])}, {_num(qm[1])}] vs [{_num(qg[0])}, {_num(qg[1])}]", _n(fm, fg),
+                     verdict=_described(np.diff(qm)[0] < np.diff(qg)[0])))
+    return out
+
+
 def _coopt_claims(runs: list[RunData]) -> list[Claim]:
     section = "4.1 co-optimisation"
     curves = by_controller(runs, "coopt")
@@ -92,26 +135,14 @@ def _coopt_claims(runs: list[RunData]) -> list[Claim]:
     last = min(mod.shape[1], glob.shape[1]) - 1
     mod, glob = mod[:, :last + 1], glob[:, :last + 1]
     fm, fg = mod[:, last], glob[:, last]
-    at = f"at generation {last}"
+    at = f"generation {last}"
     out = []
-    verdict, p = _larger(fm, fg)
-    out.append(Claim(section, "modular champions fitter (mean)", "10.42 vs 9.67 (p = 0.0016)", _pair(fm, fg),
-                     _n(fm, fg), p, verdict, f"champions {at}; the paper's at generation {PAPER_GENERATIONS}"))
-    out.append(Claim(section, "higher median", "modular higher",
-                     f"{_num(np.median(fm))} vs {_num(np.median(fg))}", _n(fm, fg),
-                     verdict=_described(np.median(fm) > np.median(fg))))
-    lo_hi = (fm.min() > fg.min(), fm.max() > fg.max())
-    out.append(Claim(section, "higher minimum and maximum", "[6.51, 12.5] vs [4.73, 12.23]",
-                     f"[{_num(fm.min())}, {_num(fm.max())}] vs [{_num(fg.min())}, {_num(fg.max())}]", _n(fm, fg),
-                     verdict="holds" if all(lo_hi) else "partly (minimum only)" if lo_hi[0]
-                     else "partly (maximum only)" if lo_hi[1] else "does not hold"))
-    qm, qg = np.percentile(fm, [25, 75]), np.percentile(fg, [25, 75])
-    out.append(Claim(section, "smaller spread (interquartile range)", "[9.1, 11.5] vs [7.9, 11.2]",
-                     f"[{_num(qm[0])}, {_num(qm[1])}] vs [{_num(qg[0])}, {_num(qg[1])}]", _n(fm, fg),
-                     verdict=_described(np.diff(qm)[0] < np.diff(qg)[0])))
+    for g in ([INTERIM] if INTERIM < last else []) + [last]:  # the earlier length beside the end
+        out += _champion_claims(section, mod[:, g], glob[:, g], f"generation {g}")
     note = ("the paper's runs reach 80 % of their generation-5000 best, about 8.3 (modular) and 7.7 (global), "
             "at generations 440 and 710 on average")
-    for g in sorted({last // 5, last // 2} - {0}):
+    early = min(INTERIM, last)
+    for g in sorted({early // 5, early // 2} - {0}):
         verdict, p = _larger(mod[:, g], glob[:, g])
         out.append(Claim(section, f"faster early adaptation: best at generation {g}",
                          "modular adapts faster early (Fig. 3)", _pair(mod[:, g], glob[:, g]), _n(fm, fg), p, verdict,
@@ -123,15 +154,15 @@ def _coopt_claims(runs: list[RunData]) -> list[Claim]:
         paper_m, paper_g = PAPER_CONVERGENCE[level]
         out.append(Claim(section, f"modular converges earlier ({int(level * 100)} % of final)",
                          f"{paper_m} vs {paper_g} (p < 0.05)", _pair(cm, cg), _n(cm, cg), p, verdict,
-                         f"to each run's best {at}, the paper's to generation {PAPER_GENERATIONS}"))
+                         f"to each run's best at {at}, the paper's to generation {PAPER_GENERATIONS}"))
     comparable = last >= 2 * PLATEAU_WINDOW
     share_m, share_g = plateau_share(mod), plateau_share(glob)
     out.append(Claim(section, f"runs have converged (best gained <= {PLATEAU_GAIN} in the last {PLATEAU_WINDOW})",
                      "> 90 % for both", f"{_num(share_m)} vs {_num(share_g)}", _n(fm, fg),
                      verdict=_described(min(share_m, share_g) > 0.9) if comparable
                      else "not comparable",
-                     note="" if comparable else f"the window is {PLATEAU_WINDOW} generations and the run "
-                     f"{last}: the check needs runs of at least {2 * PLATEAU_WINDOW}"))
+                     note=f"share of runs, at {at}" if comparable else f"the window is {PLATEAU_WINDOW} generations "
+                     f"and the run {last}: the check needs runs of at least {2 * PLATEAU_WINDOW}"))
     return out
 
 
@@ -149,9 +180,9 @@ def _fixed_claims(runs: list[RunData]) -> list[Claim]:
             out.append(Claim(section, "global better on the biped", "p < 0.01", _pair(f["modular"], f["global"]),
                              _n(f["modular"], f["global"]), p, verdict))
         else:
-            verdict, p = _comparable(f["modular"], f["global"])
+            verdict, p, note = _comparable(f["modular"], f["global"])
             out.append(Claim(section, f"comparable on the {body}", "p > 0.05", _pair(f["modular"], f["global"]),
-                             _n(f["modular"], f["global"]), p, verdict))
+                             _n(f["modular"], f["global"]), p, verdict, note))
     if "biped" in final and len(final) > 1:
         means = {c: {b: float(np.mean(f[c])) for b, f in final.items()} for c in ("modular", "global")}
         best = {c: max(m, key=m.get) for c, m in means.items()}
@@ -176,10 +207,10 @@ def _joint_claims(runs: list[RunData]) -> list[Claim]:
         return [Claim(section, "final fitness comparable; modular converges faster",
                       "p > 0.05; modular faster", note="no joint-training runs in this study")]
     fm, fg = curves["modular"][:, -1], curves["global"][:, -1]
-    verdict, p = _comparable(fm, fg)
+    verdict, p, note = _comparable(fm, fg)
     cm, cg = convergence_generation(curves["modular"], 0.8), convergence_generation(curves["global"], 0.8)
     faster, p_conv = _larger(cg, cm)
-    return [Claim(section, "final fitness comparable", "p > 0.05", _pair(fm, fg), _n(fm, fg), p, verdict),
+    return [Claim(section, "final fitness comparable", "p > 0.05", _pair(fm, fg), _n(fm, fg), p, verdict, note),
             Claim(section, "modular converges faster (80 % of final)", "modular faster", _pair(cm, cg), _n(cm, cg),
                   p_conv, faster)]
 
@@ -278,7 +309,10 @@ def write_claims(rows: list[Claim], out: Path) -> tuple[Path, Path]:
     lines = ["# The paper's claims against this study", "",
              "Modular vs global unless the claim says otherwise. p: two-sided Wilcoxon rank-sum "
              f"(scipy.stats.ranksums; Spearman for the distance trend); a verdict needs p < {ALPHA}. "
-             "\"not shown\" means this study's numbers do not establish the claim.", "",
+             "\"not shown\" means this study's numbers do not establish the claim. A claim of no difference "
+             "(\"comparable\") holds only when two one-sided Welch t-tests (TOST) place the means within "
+             f"{EQUIVALENCE:.0%} of their pooled mean at p < {ALPHA}; a large rank-sum p alone is reported as "
+             "\"no difference found\".", "",
              "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     lines += ["| " + " | ".join(c.replace("|", "/") for c in row) + " |" for row in cells]
     md_path.write_text("\n".join(lines) + "\n")
