@@ -135,7 +135,7 @@ def test_a_run_of_repetition_groups_is_carried_group_by_group(tmp_path, capsys):
     config = tmp_path / "short.toml"
     config.write_text(to_toml(SHORT.replace(generations=2)))
     out = tmp_path / "grouped"
-    code, output = cli(capsys, "coopt", "--config", config, "--out", out, "--reps-per-task", "1")
+    code, output = cli(capsys, "coopt", "--config", config, "--out", out, "--reps-per-job", "1")
     assert code in (0, None), output
     code, output = cli(capsys, "coopt", "--resume", "--out", out, "--generations", "4")
     assert code in (0, None), output
@@ -147,3 +147,82 @@ def test_a_run_of_repetition_groups_is_carried_group_by_group(tmp_path, capsys):
     rows = (whole / "fitness.csv").read_text().splitlines()
     assert [r for r in rows[1:] if r.startswith("0,")] == (out / "reps000-000" / "fitness.csv").read_text().splitlines()[1:]
     assert "generations = 4" in (out / "launch.toml").read_text()
+
+
+def test_a_launch_directory_with_the_old_manifest_key_is_read_and_continued(tmp_path, capsys):
+    """launch.toml said `reps_per_task` before the launcher's unit was renamed job: such a run still
+    resumes, is carried to more generations group by group, and its manifest then says reps_per_job."""
+    config = tmp_path / "short.toml"
+    config.write_text(to_toml(SHORT.replace(generations=2)))
+    out = tmp_path / "grouped"
+    code, output = cli(capsys, "coopt", "--config", config, "--out", out, "--reps-per-job", "1")
+    assert code in (0, None), output
+    manifest = out / "launch.toml"
+    assert "\nreps_per_job = 1\n" in manifest.read_text()
+    manifest.write_text(manifest.read_text().replace("reps_per_job = 1", "reps_per_task = 1"))
+    code, output = cli(capsys, "coopt", "--resume", "--out", out)
+    assert code in (0, None) and "already finished" in output, output
+    code, output = cli(capsys, "coopt", "--resume", "--out", out, "--generations", "3")
+    assert code in (0, None), output
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["reps000-000", "reps001-001"]
+    whole = tmp_path / "whole"
+    Run.create(whole, SHORT.replace(generations=3)).run()
+    rows = (whole / "fitness.csv").read_text().splitlines()
+    for rep, group in enumerate(("reps000-000", "reps001-001")):
+        assert (out / group / "FINISHED").exists(), group
+        assert [r for r in rows[1:] if r.startswith(f"{rep},")] == \
+            (out / group / "fitness.csv").read_text().splitlines()[1:], group
+    text = manifest.read_text()
+    assert "\nreps_per_job = 1\n" in text and "reps_per_task" not in text and "generations = 3" in text
+
+
+def _main(capsys, *args) -> tuple[int, str, str]:
+    """The real entry point: (exit code, stdout, stderr)."""
+    from voxtai.cli import main
+
+    try:
+        code = main([str(a) for a in args])
+    except SystemExit as exc:
+        code = exc.code
+    out = capsys.readouterr()
+    return code or 0, out.out, out.err
+
+
+NOTE = "note: --reps-per-task is renamed --reps-per-job; it still works for now"
+
+
+def test_the_old_flag_reps_per_task_still_works_after_one_note(tmp_path, capsys):
+    config = tmp_path / "short.toml"
+    config.write_text(to_toml(SHORT.replace(generations=2)))
+    new, old = tmp_path / "new", tmp_path / "old"
+    code, _, err = _main(capsys, "coopt", "--config", config, "--out", new, "--reps-per-job", "1")
+    assert code == 0 and "note:" not in err, err
+    code, _, err = _main(capsys, "coopt", "--config", config, "--out", old, "--reps-per-task", "1")
+    assert code == 0 and err.splitlines() == [NOTE], err
+    files = lambda root: {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))  # noqa: E731
+                          if p.is_file() and p.suffix in (".csv", ".toml") or p.name == "FINISHED"}
+    assert files(old) == files(new) and "reps000-000/fitness.csv" in files(new)
+    code, _, err = _main(capsys, "coopt", "--config", config, "--out", tmp_path / "x", "--reps-per-task=1")
+    assert code == 0 and err.splitlines() == [NOTE], err
+
+
+@pytest.mark.parametrize("flags", [("--reps-per-job", "1", "--reps-per-task", "2"),
+                                   ("--reps-per-task", "1", "--reps-per-job=2"),
+                                   ("--reps-per-task", "1", "--reps-per-task", "2")])
+def test_reps_per_job_given_twice_under_either_name_is_a_usage_error(tmp_path, capsys, flags):
+    code, out, err = _main(capsys, "coopt", "--reps", "2", "--out", tmp_path / "x", *flags)
+    assert code == 2 and out == "" and len(err.splitlines()) == 1, err
+    if "--reps-per-job" in " ".join(flags):
+        assert "--reps-per-job takes one value; it was given more than once (--reps-per-task is its old name)" in err
+    else:
+        assert "--reps-per-task takes one value; it was given more than once" in err
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("command", ["coopt", "fixed", "study", "transfer"])
+def test_help_names_reps_per_job_and_hides_the_old_name(capsys, command):
+    from voxtai import cli
+
+    assert {"--reps-per-job", "--reps-per-task"} <= set(cli._command_options([command]))
+    code, out, _ = _main(capsys, command, "--help")
+    assert code == 0 and "--reps-per-job" in out and "reps-per-task" not in out and " task each" not in out

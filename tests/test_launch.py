@@ -10,16 +10,17 @@ import numpy as np
 import pytest
 
 from voxtai.evolve.config import RunConfig
-from voxtai.experiments.launch import LaunchOptions, finished, launch, split, tasks_of, write_manifest
+from voxtai.experiments.launch import (MANIFEST, LaunchOptions, finished, jobs_of, launch, read_manifest, split,
+                                      write_manifest)
 
 CONFIG = RunConfig(reps=4, generations=4, seed=2, episode_steps=30, save_every=2, checkpoint_every=1)
 
 
 def _study(out: Path, options: LaunchOptions, monitor=None):
-    write_manifest(out, CONFIG, options.reps_per_task)
-    tasks = split(CONFIG, out, options.reps_per_task)
-    launch(tasks, options, monitor, poll_s=0.1)
-    return tasks
+    write_manifest(out, CONFIG, options.reps_per_job)
+    jobs = split(CONFIG, out, options.reps_per_job)
+    launch(jobs, options, monitor, poll_s=0.1)
+    return jobs
 
 
 def _files(root: Path) -> dict[str, bytes]:
@@ -34,7 +35,7 @@ def _files(root: Path) -> dict[str, bytes]:
 @pytest.fixture(scope="module")
 def local_study(tmp_path_factory):
     out = tmp_path_factory.mktemp("local") / "study"
-    _study(out, LaunchOptions(reps_per_task=2))
+    _study(out, LaunchOptions(reps_per_job=2))
     return out
 
 
@@ -55,30 +56,30 @@ def test_grouping_keeps_repetitions_identical(local_study, tmp_path):
     rows = lambda p: sorted((r["rep"], r["gen"], r["best"]) for r in csv.DictReader(open(p)))  # noqa: E731
     grouped = rows(local_study / "reps000-001" / "fitness.csv") + rows(local_study / "reps002-003" / "fitness.csv")
     assert sorted(grouped) == rows(whole / "fitness.csv")
-    config, tasks = tasks_of(local_study)
-    assert config == CONFIG and finished(tasks) and len(tasks) == 2
+    config, jobs = jobs_of(local_study)
+    assert config == CONFIG and finished(jobs) and len(jobs) == 2
 
 
-def test_ray_two_tasks_equal_local_launcher(local_study, ray_cluster, tmp_path):
+def test_ray_two_jobs_equal_local_launcher(local_study, ray_cluster, tmp_path):
     out = tmp_path / "ray"
-    _study(out, LaunchOptions(launcher="ray", reps_per_task=2))
+    _study(out, LaunchOptions(launcher="ray", reps_per_job=2))
     assert _files(out) == _files(local_study)
 
 
 def test_killed_ray_worker_is_retried_and_resumes_identically(local_study, ray_cluster, tmp_path):
     out, killed = tmp_path / "killed", []
     thread = _kill_when_started(out / "reps000-001", killed)
-    _study(out, LaunchOptions(launcher="ray", reps_per_task=2))
+    _study(out, LaunchOptions(launcher="ray", reps_per_job=2))
     thread.join()
     assert killed, "the worker finished before it could be killed"
     assert _files(out) == _files(local_study)
-    launch(split(CONFIG, out, 2), LaunchOptions(launcher="ray", reps_per_task=2))  # finished: nothing to do
+    launch(split(CONFIG, out, 2), LaunchOptions(launcher="ray", reps_per_job=2))  # finished: nothing to do
     assert _files(out) == _files(local_study)
 
 
 def test_two_worker_processes_equal_the_local_launcher(local_study, tmp_path):
     out, seen = tmp_path / "workers", []
-    _study(out, LaunchOptions(reps_per_task=2, workers=2), monitor=lambda ts: seen.append(len(ts)))
+    _study(out, LaunchOptions(reps_per_job=2, workers=2), monitor=lambda ts: seen.append(len(ts)))
     assert _files(out) == _files(local_study) and seen and set(seen) == {2}
 
 
@@ -106,18 +107,31 @@ def test_a_killed_worker_process_is_one_line_and_the_rerun_resumes_identically(l
     out, killed = tmp_path / "killed-worker", []
     thread = _kill_when_started(out / "reps002-003", killed)
     with pytest.raises(VoxtaiError, match="worker process died"):
-        _study(out, LaunchOptions(reps_per_task=2, workers=2))
+        _study(out, LaunchOptions(reps_per_job=2, workers=2))
     thread.join()
     assert killed, "the worker finished before it could be killed"
-    launch(split(CONFIG, out, 2), LaunchOptions(reps_per_task=2, workers=2))
+    launch(split(CONFIG, out, 2), LaunchOptions(reps_per_job=2, workers=2))
     assert _files(out) == _files(local_study)
 
 
 def test_submitit_local_executor_for_the_slurm_path(local_study, tmp_path):
     pytest.importorskip("submitit")
     out = tmp_path / "slurm"
-    _study(out, LaunchOptions(launcher="slurm", reps_per_task=2, slurm_cluster="local", slurm_time_min=10))
+    _study(out, LaunchOptions(launcher="slurm", reps_per_job=2, slurm_cluster="local", slurm_time_min=10))
     assert _files(out) == _files(local_study)
+
+
+def test_a_manifest_says_reps_per_job_and_one_with_the_old_key_reads_the_same(tmp_path):
+    new, old = tmp_path / "new", tmp_path / "old"
+    write_manifest(new, CONFIG, 3)
+    text = (new / MANIFEST).read_text()
+    assert "\nreps_per_job = 3\n" in text and "reps_per_task" not in text
+    old.mkdir()
+    (old / MANIFEST).write_text(text.replace("reps_per_job = 3", "reps_per_task = 3"))  # written before the rename
+    assert read_manifest(old) == read_manifest(new) == (CONFIG, 3)
+    config, jobs = jobs_of(old)
+    assert config == CONFIG and [Path(j.out).name for j in jobs] == ["reps000-002", "reps003-003"]
+    assert [j.config for j in jobs] == [j.config for j in jobs_of(new)[1]]
 
 
 def test_launcher_errors():
@@ -125,8 +139,8 @@ def test_launcher_errors():
 
     with pytest.raises(VoxtaiError, match="unknown launcher"):
         LaunchOptions(launcher="k8s")
-    with pytest.raises(VoxtaiError, match="reps-per-task"):
-        LaunchOptions(reps_per_task=0)
+    with pytest.raises(VoxtaiError, match="reps-per-job"):
+        LaunchOptions(reps_per_job=0)
     with pytest.raises(VoxtaiError, match="workers must be at least 1"):
         LaunchOptions(workers=0)
     with pytest.raises(VoxtaiError, match="workers is for the local launcher"):
@@ -140,7 +154,7 @@ def test_killing_the_command_ends_its_worker_processes(tmp_path):
 
     out = tmp_path / "orphans"
     command = subprocess.Popen([sys.executable, "-m", "voxtai", "coopt", "--controller", "modular", "--reps", "2",
-                                "--generations", "200", "--reps-per-task", "1", "--workers", "2", "--out", str(out)],
+                                "--generations", "200", "--reps-per-job", "1", "--workers", "2", "--out", str(out)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     pid_files = [out / "reps000-000" / ".worker.pid", out / "reps001-001" / ".worker.pid"]
     deadline = time.time() + 120
@@ -155,29 +169,29 @@ def test_killing_the_command_ends_its_worker_processes(tmp_path):
     assert not any(Path(f"/proc/{w}").exists() for w in workers), "a worker outlived the killed command"
 
 
-def test_background_log_has_one_end_line_per_task_it_saw_running(tmp_path):
-    """Without a terminal, `--workers` logs each task's generation; a task that ends gets its line
+def test_background_log_has_one_end_line_per_job_it_saw_running(tmp_path):
+    """Without a terminal, `--workers` logs each job's generation; a job that ends gets its line
     at once and only once, and one already finished when first seen gets none."""
     from types import SimpleNamespace
 
     from voxtai import cli
 
-    def task(name, generations_done):
+    def job(name, generations_done):
         out = tmp_path / name
         out.mkdir()
         (out / "fitness.csv").write_text("header\n" + "row\n" * generations_done)
         return SimpleNamespace(out=str(out), config={"generations": 3, "reps": 1})
 
-    running, waiting, done_before = task("coopt-modular", 1), task("coopt-global", 0), task("fixed-worm-global", 4)
-    tasks = [running, waiting, done_before]
-    monitor = cli._task_log_lines(tasks)
+    running, waiting, done_before = job("coopt-modular", 1), job("coopt-global", 0), job("fixed-worm-global", 4)
+    jobs = [running, waiting, done_before]
+    monitor = cli._job_log_lines(jobs)
     with cli.console.capture() as first:
-        monitor(tasks)
+        monitor(jobs)
     (Path(running.out) / "fitness.csv").write_text("header\n" + "row\n" * 4)
     with cli.console.capture() as end:
-        monitor(tasks)
+        monitor(jobs)
     with cli.console.capture() as after:
-        monitor(tasks)
+        monitor(jobs)
     assert first.get() == "" and after.get() == ""  # within LOG_EVERY_S and nothing just ended
     lines = end.get().splitlines()
     assert len(lines) == 1 and "coopt-modular: gen 3/3, " in lines[0] and "s/gen" in lines[0]

@@ -218,14 +218,14 @@ def _bench_episodes(batches: List[int], controllers: List[str], precisions: List
     for col in ("batch", "controller", "precision", "robot-steps/s", "episode s", "bridge share"):
         table.add_column(col, justify="right")
     with Progress(console=console, transient=True) as progress:
-        task = progress.add_task("episodes", total=len(batches) * len(controllers) * len(precisions))
+        row = progress.add_task("episodes", total=len(batches) * len(controllers) * len(precisions))
         for p in precisions:
             for c in controllers:
                 for b in batches:
                     r = run_episodes_bench(b, c, p, arch)
                     table.add_row(str(b), c, p, f"{r.robot_steps_per_s:,.0f}", f"{r.seconds:.1f}",
                                   f"{100 * r.bridge_share:.1f} %")
-                    progress.advance(task)
+                    progress.advance(row)
     console.print(table)
 
 
@@ -293,7 +293,7 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
 
     from voxtai.sim.backend import use_backend
     from voxtai.evolve.config import RunConfig, load_config
-    from voxtai.experiments.launch import extend, finished, split, tasks_of, write_manifest
+    from voxtai.experiments.launch import extend, finished, jobs_of, split, write_manifest
     from voxtai.runs.lock import DirectoryLock
     from voxtai.runs.runner import require_new_run_dir
 
@@ -301,7 +301,7 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
     if resume:
         if out is None:
             raise VoxtaiError("--resume needs --out DIR, the run to continue")
-        config, tasks = tasks_of(out)
+        config, jobs = jobs_of(out)
         if config.experiment != experiment:
             raise VoxtaiError(f"{out}: holds a {config.experiment} run; continue it with voxtai "
                               f"{config.experiment} --resume --out {out}")
@@ -311,9 +311,9 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
             raise VoxtaiError(f"{out}: a resumed run keeps its stored configuration (only --generations may "
                               f"grow); drop {', '.join(flags) or '--config'}")
         if overrides.get("generations", config.generations) != config.generations:
-            tasks = extend(out, overrides["generations"])
+            jobs = extend(out, overrides["generations"])
             console.print(f"{out}: carried from {config.generations} to {overrides['generations']} generations")
-        if finished(tasks):
+        if finished(jobs):
             console.print(f"{out}: this run has already finished; nothing to do")
             return
     else:
@@ -325,49 +325,49 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
         out = out or Path("results") / f"{default_name}-{config.controller}"
         require_new_run_dir(out)
         use_backend(config.arch, config.precision)  # refused before anything is written
-        if options.reps_per_task is not None:
+        if options.reps_per_job is not None:
             with DirectoryLock(out):
                 require_new_run_dir(out)
-                write_manifest(out, config, options.reps_per_task)
-        tasks = split(config, out, options.reps_per_task)
-    _launch(tasks, options)
+                write_manifest(out, config, options.reps_per_job)
+        jobs = split(config, out, options.reps_per_job)
+    _launch(jobs, options)
     console.print(f"finished: {out}/ (fitness.csv, genealogy.csv, genomes/, final/"
-                  f"{'; one run directory per repetition group' if options.reps_per_task else ''})")
+                  f"{'; one run directory per repetition group' if options.reps_per_job else ''})")
 
 
-def _launch(tasks, options) -> None:
-    """Run evolution tasks: in this process with a detailed bar, or in worker processes or on
-    Ray/SLURM with one bar per task (without a terminal: a line per advancing task a minute)."""
-    from voxtai.experiments.launch import generations_done, launch, open_task
+def _launch(jobs, options) -> None:
+    """Run evolution jobs: in this process with a detailed bar, or in worker processes or on
+    Ray/SLURM with one bar per job (without a terminal: a line per advancing job a minute)."""
+    from voxtai.experiments.launch import generations_done, launch, open_job
 
     if options.in_process:
-        launch(tasks, options, run_local=lambda t: _evolve(open_task(t)) or t.out)
+        launch(jobs, options, run_local=lambda t: _evolve(open_job(t)) or t.out)
         return
     if not console.is_terminal:
-        launch(tasks, options, _task_log_lines(tasks))
+        launch(jobs, options, _job_log_lines(jobs))
         return
     with Progress(*Progress.get_default_columns(), console=console) as bar:
-        ids = [bar.add_task(_task_name(t), total=t.config["generations"] + 1) for t in tasks]
+        ids = [bar.add_task(_job_name(t), total=t.config["generations"] + 1) for t in jobs]
 
         def monitor(ts):
             for i, t in zip(ids, ts):
                 bar.update(i, completed=generations_done(t))
 
-        launch(tasks, options, monitor)
+        launch(jobs, options, monitor)
 
 
-def _task_name(task) -> str:
-    """A task's run directory as its study names it (coopt-modular, coopt-modular/reps000-009)."""
-    out = Path(task.out)
+def _job_name(job) -> str:
+    """A job's run directory as its study names it (coopt-modular, coopt-modular/reps000-009)."""
+    out = Path(job.out)
     return f"{out.parent.name}/{out.name}" if out.name.startswith("reps") else out.name
 
 
-def _task_log_lines(tasks):
-    """A launcher monitor for a background log: every LOG_EVERY_S seconds a line per running task
+def _job_log_lines(jobs):
+    """A launcher monitor for a background log: every LOG_EVERY_S seconds a line per running job
     (generation, seconds per generation since this process first saw it move), and one when it ends."""
     from voxtai.experiments.launch import generations_done
 
-    first: dict[str, tuple[float, int]] = {}  # task -> (when, generations) first seen moving
+    first: dict[str, tuple[float, int]] = {}  # job -> (when, generations) first seen moving
     ended: set[str] = set()
     last = [time.monotonic()]
 
@@ -398,7 +398,7 @@ def _task_log_lines(tasks):
                 rate = f", {per_gen:.1f} s/gen, about {(total + 1 - g) * per_gen / 60:.0f} min left"
             if g > total:
                 ended.add(t.out)
-            console.print(f"{time.strftime('%H:%M:%S')} {_task_name(t)}: gen {g - 1}/{total}{rate}", soft_wrap=True)
+            console.print(f"{time.strftime('%H:%M:%S')} {_job_name(t)}: gen {g - 1}/{total}{rate}", soft_wrap=True)
 
     return monitor
 
@@ -437,25 +437,43 @@ def _evolve(run) -> None:
         run.run(log_line)
         return
     with Progress(*Progress.get_default_columns(), TextColumn("{task.fields[info]}"), console=console) as bar:
-        task = bar.add_task(name, total=total + 1, info="")
-        run.run(lambda p: bar.update(task, completed=p["generation"] + 1, info=info(p)))
+        row = bar.add_task(name, total=total + 1, info="")
+        run.run(lambda p: bar.update(row, completed=p["generation"] + 1, info=info(p)))
 
 
 _CONFIG = typer.Option(None, "--config", help="TOML file (configs/*.toml); options override it")
 _TASK = typer.Option(None, "--task", help="any of `voxtai tasks` (default Walker-v0)")
 _LAUNCHER = typer.Option("local", "--launcher", help="local, ray or slurm (submitit)")
-_REPS_PER_TASK = typer.Option(None, "--reps-per-task", help="cut the repetitions into groups of K, one task each")
-_WORKERS = typer.Option(1, "--workers", help="local launcher: run tasks in N processes of this machine at once")
+_REPS_PER_JOB = typer.Option(None, "--reps-per-job", help="cut the repetitions into groups of K, one job each")
+_REPS_PER_TASK = typer.Option(None, "--reps-per-task", hidden=True)  # the old name of --reps-per-job
+_WORKERS = typer.Option(1, "--workers", help="local launcher: run jobs in N processes of this machine at once")
 _RAY_ADDRESS = typer.Option(None, "--ray-address", help="Ray cluster (default $RAY_ADDRESS, else a local one)")
 _PARTITION = typer.Option(None, "--slurm-partition")
 _SLURM_TIME = typer.Option(24 * 60, "--slurm-time", help="minutes per job")
 _SLURM_GPUS = typer.Option(0, "--slurm-gpus", help="GPUs per job")
 
 
-def _options(launcher, reps_per_task, workers, ray_address, partition, slurm_time, slurm_gpus):
+# Options renamed, still taken for now under their old name (hidden from --help): old flag -> new flag.
+RENAMED = {"--reps-per-task": "--reps-per-job"}
+
+
+def _renamed(old: str, old_value, new_value):
+    """The value of an option given under its new name, or under its old one (with a note on stderr)."""
+    if old_value is None:
+        return new_value
+    if new_value is not None:  # main() refuses this before; here for app() called directly
+        _say_error(f"{RENAMED[old]} takes one value; it was given more than once ({old} is its old name)")
+        raise typer.Exit(2)
+    Console(stderr=True, soft_wrap=True).print(f"note: {old} is renamed {RENAMED[old]}; it still works for now",
+                                               highlight=False, markup=False)
+    return old_value
+
+
+def _options(launcher, reps_per_job, workers, ray_address, partition, slurm_time, slurm_gpus, reps_per_task=None):
     from voxtai.experiments.launch import LaunchOptions
 
-    return LaunchOptions(launcher=launcher, reps_per_task=reps_per_task, workers=workers, ray_address=ray_address,
+    reps_per_job = _renamed("--reps-per-task", reps_per_task, reps_per_job)
+    return LaunchOptions(launcher=launcher, reps_per_job=reps_per_job, workers=workers, ray_address=ray_address,
                          slurm_partition=partition, slurm_time_min=slurm_time, slurm_gpus=slurm_gpus)
 _OUT = typer.Option(None, "--out", help="run directory (default results/<experiment>-<controller>)")
 _RESUME = typer.Option(False, "--resume", help="continue the run in --out from its last checkpoint (with a larger "
@@ -474,17 +492,19 @@ def coopt(
     out: Optional[Path] = _OUT,
     resume: bool = _RESUME,
     launcher: str = _LAUNCHER,
-    reps_per_task: Optional[int] = _REPS_PER_TASK,
+    reps_per_job: Optional[int] = _REPS_PER_JOB,
     workers: int = _WORKERS,
     ray_address: Optional[str] = _RAY_ADDRESS,
     slurm_partition: Optional[str] = _PARTITION,
     slurm_time: int = _SLURM_TIME,
     slurm_gpus: int = _SLURM_GPUS,
+    reps_per_task: Optional[int] = _REPS_PER_TASK,
 ):
     """Co-optimise body and controller (paper 4.1); all repetitions in one batch."""
     _study("coopt", "coopt", config, out, resume,
            dict(controller=controller, reps=reps, generations=generations, seed=seed, task=task),
-           _options(launcher, reps_per_task, workers, ray_address, slurm_partition, slurm_time, slurm_gpus))
+           _options(launcher, reps_per_job, workers, ray_address, slurm_partition, slurm_time, slurm_gpus,
+                    reps_per_task))
 
 
 @app.command()
@@ -500,19 +520,21 @@ def fixed(
     out: Optional[Path] = _OUT,
     resume: bool = _RESUME,
     launcher: str = _LAUNCHER,
-    reps_per_task: Optional[int] = _REPS_PER_TASK,
+    reps_per_job: Optional[int] = _REPS_PER_JOB,
     workers: int = _WORKERS,
     ray_address: Optional[str] = _RAY_ADDRESS,
     slurm_partition: Optional[str] = _PARTITION,
     slurm_time: int = _SLURM_TIME,
     slurm_gpus: int = _SLURM_GPUS,
+    reps_per_task: Optional[int] = _REPS_PER_TASK,
 ):
     """Evolve controllers on fixed bodies (paper 4.2); several --body = joint min-fitness (4.3)."""
     name = "fixed-" + "-".join(body) if body and all(b.isalpha() for b in body) else "fixed"
     _study("fixed", name, config, out, resume,
            dict(bodies=list(body) if body else None, controller=controller, reps=reps,
                 generations=generations, seed=seed, task=task),
-           _options(launcher, reps_per_task, workers, ray_address, slurm_partition, slurm_time, slurm_gpus))
+           _options(launcher, reps_per_job, workers, ray_address, slurm_partition, slurm_time, slurm_gpus,
+                    reps_per_task))
 
 
 @app.command()
@@ -529,12 +551,13 @@ def transfer(
     task: Optional[str] = typer.Option(None, "--task", help="check that every run is on this task "
                                        "(each run is always evaluated on its own task)"),
     launcher: str = _LAUNCHER,
-    reps_per_task: Optional[int] = typer.Option(None, "--reps-per-task", help="sources (run champions) per task"),
+    reps_per_job: Optional[int] = typer.Option(None, "--reps-per-job", help="sources (run champions) per job"),
     workers: int = _WORKERS,
     ray_address: Optional[str] = _RAY_ADDRESS,
     slurm_partition: Optional[str] = _PARTITION,
     slurm_time: int = _SLURM_TIME,
     slurm_gpus: int = _SLURM_GPUS,
+    reps_per_task: Optional[int] = _REPS_PER_TASK,
 ):
     """Zero- and one-shot transfer of run champions to mutated bodies (paper 4.4, Figs. 8-9)."""
     from voxtai.experiments.transfer import summary
@@ -557,7 +580,8 @@ def transfer(
             own = load_config(run / "config.toml").task if (run / "config.toml").exists() else None
             if own is not None and own != task:
                 raise VoxtaiError(f"{run}: a run on {own}, not {task}")
-    options = _options(launcher, reps_per_task, workers, ray_address, slurm_partition, slurm_time, slurm_gpus)
+    options = _options(launcher, reps_per_job, workers, ray_address, slurm_partition, slurm_time, slurm_gpus,
+                       reps_per_task)
     with DirectoryLock(out):
         rows, path = _transfer(runs, sorted(set(distance)), neighbours, shots, generation, seed, out, arch, options)
     table = Table(title="mean relative change in fitness")
@@ -570,29 +594,29 @@ def transfer(
 
 
 def _transfer(runs, distance, neighbours, shots, generation, seed, out, arch, options):
-    """The transfer rows, computed here with a progress bar or as launcher tasks; written to out/."""
+    """The transfer rows, computed here with a progress bar or as launcher jobs; written to out/."""
     from voxtai.analysis.results import load_transfer
     from voxtai.experiments.transfer import load_sources, transfer_table
 
     path = out / "transfer.csv"
-    if options.distributed:  # slices of sources as tasks, each writing a part; merged in order
-        from voxtai.experiments.launch import launch, run_transfer_task, split_transfer
+    if options.distributed:  # slices of sources as jobs, each writing a part; merged in order
+        from voxtai.experiments.launch import launch, run_transfer_job, split_transfer
         from voxtai.experiments.transfer import merge_parts
 
-        tasks = split_transfer(runs, generation, distance, neighbours, shots, seed, out, options.reps_per_task,
-                               options.workers)
+        jobs = split_transfer(runs, generation, distance, neighbours, shots, seed, out, options.reps_per_job,
+                              options.workers)
         where = f"{options.workers} workers" if options.workers > 1 else options.launcher
-        with console.status(f"transfer: {len(tasks)} task(s) on {where}"):
-            parts = launch(tasks, options, fn=run_transfer_task)
+        with console.status(f"transfer: {len(jobs)} job(s) on {where}"):
+            parts = launch(jobs, options, fn=run_transfer_job)
         merge_parts([Path(p) for p in parts], path)
     else:  # resumable: a rerun with the same arguments keeps the slices of sources already done
         sources = [s for run in runs for s in load_sources(run, generation)]
         with Progress(*Progress.get_default_columns(), console=console) as bar:
-            task = bar.add_task(f"transfer: {len(sources)} source(s) x {len(distance)} distance(s)",
-                                total=len(sources))
+            row = bar.add_task(f"transfer: {len(sources)} source(s) x {len(distance)} distance(s)",
+                               total=len(sources))
 
             def report(done, total):
-                bar.update(task, completed=done, total=total)
+                bar.update(row, completed=done, total=total)
 
             transfer_table(sources, distance, neighbours, tuple(shots), seed, path, arch=arch, progress=report)
     return load_transfer(path), path
@@ -604,19 +628,21 @@ def study(
     config: Path = typer.Option(Path("configs/smoke.toml"), "--config", help="study TOML (configs/smoke.toml)"),
     out: Path = typer.Option(Path("results/smoke"), "--out"),
     launcher: str = _LAUNCHER,
-    reps_per_task: Optional[int] = _REPS_PER_TASK,
+    reps_per_job: Optional[int] = _REPS_PER_JOB,
     workers: int = _WORKERS,
     ray_address: Optional[str] = _RAY_ADDRESS,
     slurm_partition: Optional[str] = _PARTITION,
     slurm_time: int = _SLURM_TIME,
     slurm_gpus: int = _SLURM_GPUS,
+    reps_per_task: Optional[int] = _REPS_PER_TASK,
 ):
     """Co-optimisation for both controllers, fixed and joint runs, transfer, figures and report."""
     from voxtai.study import load_study, run_study
 
     plan = load_study(config)
-    options = _options(launcher, reps_per_task, workers, ray_address, slurm_partition, slurm_time, slurm_gpus)
-    for made in run_study(plan, out, options, lambda tasks: _launch(tasks, options), console.print):
+    options = _options(launcher, reps_per_job, workers, ray_address, slurm_partition, slurm_time, slurm_gpus,
+                       reps_per_task)
+    for made in run_study(plan, out, options, lambda jobs: _launch(jobs, options), console.print):
         console.print(f"figures: {len(made['figures'])} files in {Path(made['report']).parent}/figures/; "
                       f"report: {made['report']}")
 
@@ -713,7 +739,7 @@ def expand_multi_value(argv: List[str]) -> List[str]:
     error instead of Click's silent last-one-wins."""
     options = _command_options(argv)
     out: List[str] = []
-    seen: dict[str, int] = {}
+    seen: dict[str, list[str]] = {}  # option (an old name counts as its new one) -> the names it was given as
     i = 0
     while i < len(argv):
         token = argv[i]
@@ -721,9 +747,14 @@ def expand_multi_value(argv: List[str]) -> List[str]:
         i += 1
         flag = token.split("=", 1)[0]
         if flag in options and not options[flag] and flag != "--help":
-            seen[flag] = seen.get(flag, 0) + 1
-            if seen[flag] == 2:
-                raise VoxtaiError(f"{flag} takes one value; it was given more than once")
+            name = RENAMED.get(flag, flag)
+            given = seen.setdefault(name, [])
+            given.append(flag)
+            if len(given) == 2:
+                if given[0] == given[1]:
+                    raise VoxtaiError(f"{flag} takes one value; it was given more than once")
+                old = next(f for f in given if f != name)
+                raise VoxtaiError(f"{name} takes one value; it was given more than once ({old} is its old name)")
         looks_like = MULTI_VALUE.get(token) if options.get(token) else None
         if looks_like and i < len(argv):
             out.append(argv[i])

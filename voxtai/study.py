@@ -132,7 +132,7 @@ def _transfer_settings(section, path: Path, runs: list[tuple[str, RunConfig]]) -
 
 def run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable,
               announce: Callable[[str], None]) -> list[dict]:
-    """Every evolution run of the plan as tasks (launch_runs(tasks) runs them, with progress),
+    """Every evolution run of the plan as jobs (launch_runs(jobs) runs them, with progress),
     then the transfer study, the figures and the report: one of each for the whole study, or,
     when the study file names `tasks`, one per task in `<task>/` (results of different tasks are
     not comparable). One study process per directory. Returns what plot_results made, per group."""
@@ -143,32 +143,32 @@ def run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable,
 
 
 def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announce: Callable[[str], None]) -> list[dict]:
-    from voxtai.experiments.launch import MANIFEST, extend, read_manifest, split, tasks_of, write_manifest
+    from voxtai.experiments.launch import MANIFEST, extend, jobs_of, read_manifest, split, write_manifest
 
-    tasks = []
+    jobs = []
     for name, config in plan.runs:
         path = out / name
         if path.exists() and any(path.iterdir()):
-            stored, existing = tasks_of(path)
+            stored, existing = jobs_of(path)
             k = read_manifest(path)[1] if (path / MANIFEST).exists() else None
             if config.starts(stored) and stored != config:
                 raise VoxtaiError(f"{path}: holds {stored.generations} generations, the study file asks for "
                                   f"{config.generations}; a run is continued to more generations, never cut")
-            if not stored.starts(config) or k != options.reps_per_task:
+            if not stored.starts(config) or k != options.reps_per_job:
                 raise VoxtaiError(f"{path}: holds a run with another configuration or grouping; use another --out")
             if stored != config:
                 existing = extend(path, config.generations)
                 announce(f"{name}: carried from {stored.generations} to {config.generations} generations")
         else:
-            if options.reps_per_task is not None:
-                write_manifest(path, config, options.reps_per_task)
-            existing = split(config, path, options.reps_per_task)
-        todo = [t for t in existing if not (Path(t.out) / "FINISHED").exists()]
-        if not todo:
+            if options.reps_per_job is not None:
+                write_manifest(path, config, options.reps_per_job)
+            existing = split(config, path, options.reps_per_job)
+        unfinished = [t for t in existing if not (Path(t.out) / "FINISHED").exists()]
+        if not unfinished:
             announce(f"{name}: finished earlier, skipped")
-        tasks += todo
-    if tasks:
-        launch_runs(tasks)
+        jobs += unfinished
+    if jobs:
+        launch_runs(jobs)
     groups: dict[str, list[tuple[str, RunConfig]]] = {}
     for name, config in plan.runs:
         groups.setdefault(name.rpartition("/")[0], []).append((name, config))
@@ -178,7 +178,7 @@ def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, annou
 def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path, where: Path, options,
             announce: Callable[[str], None]) -> dict:
     """The transfer study, the figures and the report of one group of runs, in `where`."""
-    from voxtai.experiments.launch import launch, run_transfer_task, split_transfer
+    from voxtai.experiments.launch import launch, run_transfer_job, split_transfer
     from voxtai.experiments.transfer import merge_parts
 
     table = where / "transfer" / "transfer.csv"
@@ -198,11 +198,11 @@ def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path,
         for (group_dirs, generations), name in zip(groups, ("coopt", "fixed")):
             if group_dirs:
                 jobs = split_transfer(group_dirs, generations, t["distances"], t["neighbours"], (0, 1), t["seed"],
-                                      where / "transfer" / name, options.reps_per_task, options.workers)
-                announce(f"transfer ({name}): {len(jobs)} task(s) for {len(group_dirs)} run(s)")
+                                      where / "transfer" / name, options.reps_per_job, options.workers)
+                announce(f"transfer ({name}): {len(jobs)} job(s) for {len(group_dirs)} run(s)")
                 report = slice_announcer(f"transfer ({name})", announce)
-                parts += launch(jobs, options, fn=run_transfer_task, monitor=_sources_monitor(report),
-                                run_local=lambda job: run_transfer_task(job, progress=report))
+                parts += launch(jobs, options, fn=run_transfer_job, monitor=_sources_monitor(report),
+                                run_local=lambda job: run_transfer_job(job, progress=report))
         merge_parts([Path(p) for p in parts], table)
     return plot_results([where], where / "figures", where)
 
@@ -228,7 +228,7 @@ def _within(run: Path, out: Path) -> str:
 
 
 def _sources_monitor(report: Callable[[float, int], None]) -> Callable[[list], None]:
-    """A launcher monitor that reports the sources done over all transfer tasks when it changes."""
+    """A launcher monitor that reports the sources done over all transfer jobs when it changes."""
     from voxtai.experiments.launch import sources_done
 
     last = [-1]

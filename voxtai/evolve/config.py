@@ -85,7 +85,7 @@ class RunConfig:
             bad("reps", f"{self.reps} repetitions of {self.population + self.newcomers} individuals"
                         f"{f' on {len(self.bodies)} bodies' if len(self.bodies) > 1 else ''} make {robots:,} "
                         f"robots per generation, over the simulator's limit of {MAX_BATCH:,}; "
-                        f"cut the run into groups with --reps-per-task")
+                        f"cut the run into groups with --reps-per-job")
         if self.newcomers < 0:
             bad("newcomers", "must be 0 or more")
         if self.first_rep < 0:

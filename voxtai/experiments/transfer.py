@@ -100,7 +100,9 @@ def neighbours(body: np.ndarray, distance: int, count: int, rng: np.random.Gener
 
 
 @dataclass
-class Job:
+class Trial:
+    """One neighbour evaluation of a transfer study: source `source`'s controller on one neighbour."""
+
     source: int
     distance: int
     index: int
@@ -108,9 +110,9 @@ class Job:
     mutants: torch.Generator | None  # draws the one-shot mutants; shared by one (source, distance)
 
     def genomes(self, src: Source) -> torch.Tensor:
-        """(17, P): the transferred controller, then its 16 mutants. Drawn only when the job's batch
-        is built, so memory holds one batch of genomes, not the whole study's (8,000 jobs of a
-        20-repetition study were 7 GB). The jobs sharing a generator are expanded in neighbour
+        """(17, P): the transferred controller, then its 16 mutants. Drawn only when the trial's batch
+        is built, so memory holds one batch of genomes, not the whole study's (8,000 trials of a
+        20-repetition study were 7 GB). The trials sharing a generator are expanded in neighbour
         order, as the batches walk them, so each draws what it drew when all were made up front."""
         genome = src.genome.unsqueeze(0)
         if self.mutants is None:
@@ -131,49 +133,49 @@ def transfer_study(sources: list[Source], distances: list[int], count: int = 20,
     if any(d < 0 for d in distances):
         raise VoxtaiError("distances must be 0 or more")
     one_shot = 1 in shots
-    jobs: list[Job] = []
+    trials: list[Trial] = []
     for s, src in enumerate(sources):
         for d in distances:
             seq = np.random.SeedSequence([seed, first_index + s, d])
             rng = np.random.default_rng(seq)
             trng = torch.Generator().manual_seed(int(seq.generate_state(1)[0])) if one_shot else None
             for k, nb in enumerate(neighbours(src.body, d, count, rng, src.config.body_mutation)):
-                jobs.append(Job(s, d, k, nb, trng))
+                trials.append(Trial(s, d, k, nb, trng))
     # Group by the episode settings that must be shared inside one batch.
-    def key(job: Job):
-        c = sources[job.source].config
+    def key(trial: Trial):
+        c = sources[trial.source].config
         return (c.controller, c.fitness, c.episode_steps, c.int_volume_bug, c.precision, arch or c.arch, c.task)
 
     scores: dict[int, np.ndarray] = {}
-    per_job = (1 + ONE_SHOT_CHILDREN) if one_shot else 1
+    per_trial = (1 + ONE_SHOT_CHILDREN) if one_shot else 1
     groups: dict[tuple, list[int]] = {}
-    for j, job in enumerate(jobs):
-        groups.setdefault(key(job), []).append(j)
+    for j, trial in enumerate(trials):
+        groups.setdefault(key(trial), []).append(j)
     done = 0
     for (controller, fitness, steps, bug, precision, device, task), members in groups.items():
         config = EpisodeConfig(controller=controller, steps=steps, fitness=fitness, volume_bug=bug,
                                arch=device, precision=precision, task=task)  # each run's own task
-        step = max(1, max_batch // per_job)
+        step = max(1, max_batch // per_trial)
         for start in range(0, len(members), step):
             chunk = members[start:start + step]
-            individuals = [Individual([jobs[j].body], g, f"neighbour {jobs[j].index}")
-                           for j in chunk for g in jobs[j].genomes(sources[jobs[j].source])]
+            individuals = [Individual([trials[j].body], g, f"neighbour {trials[j].index}")
+                           for j in chunk for g in trials[j].genomes(sources[trials[j].source])]
             result = evaluate(individuals, config)
             for n, j in enumerate(chunk):
-                scores[j] = result.fitness[n * per_job:(n + 1) * per_job]
+                scores[j] = result.fitness[n * per_trial:(n + 1) * per_trial]
             done += len(chunk)
             if progress:
-                progress(done, len(jobs))
+                progress(done, len(trials))
     rows = []
-    for j, job in enumerate(jobs):
-        src = sources[job.source]
+    for j, trial in enumerate(trials):
+        src = sources[trial.source]
         f = scores[j]
         f_zero = float(f[0])
         f_one = float(max(f_zero, f[1:].max())) if one_shot else float("nan")
         rows.append({
             "run": str(src.run), "rep": src.rep, "generation": src.generation,
             "controller": src.config.controller, "source_body": body_to_string(src.body),
-            "distance": job.distance, "neighbour": job.index, "neighbour_body": body_to_string(job.body),
+            "distance": trial.distance, "neighbour": trial.index, "neighbour_body": body_to_string(trial.body),
             "f_original": src.fitness, "f_zero": f_zero if 0 in shots else float("nan"), "f_one": f_one,
             "rel_zero": _relative(f_zero, src.fitness) if 0 in shots else float("nan"),
             "rel_one": _relative(f_one, src.fitness) if one_shot else float("nan"),
