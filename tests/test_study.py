@@ -161,7 +161,8 @@ def test_a_study_whose_generations_grew_carries_its_runs_on_and_redoes_a_stale_t
     table = (study / "transfer" / "transfer.csv").read_text()
     assert ",3,modular," in table and ",2,modular," not in table
     shrunk = tmp_path / "shrunk.toml"
-    shrunk.write_text(TINY.replace("[coopt]\nreps = 2\ngenerations = 2", "[coopt]\nreps = 2\ngenerations = 1"))
+    shrunk.write_text(TINY.replace("[coopt]\nreps = 2\ngenerations = 2", "[coopt]\nreps = 2\ngenerations = 1")
+                      .replace("generations = [1, 2]", "generations = [1]"))
     result = CliRunner().invoke(app, ["study", "--config", str(shrunk), "--out", str(study)])
     assert result.exit_code == 1 and "holds 3 generations" in result.output and "never cut" in result.output
 

@@ -1,3 +1,5 @@
+import sys
+
 from voxtai.cli import main
 
-main()
+sys.exit(main())

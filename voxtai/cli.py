@@ -68,7 +68,7 @@ def one_line_errors(fn):
 
 
 PrecisionOpt = typer.Option("f64", "--precision", help="f64 (faithful, default) or f32 (faster, drifts)")
-ArchOpt = typer.Option("cpu", "--arch", help="cpu or cuda")
+ArchOpt = typer.Option("cpu", "--arch", help="cpu, cuda or vulkan (any Vulkan GPU, or Mesa's lavapipe on the CPU)")
 
 
 @app.command()

@@ -1,6 +1,9 @@
 """Taichi start-up: one architecture and one precision per process, offline kernel cache on.
 
-The simulator state lives in torch tensors that Taichi kernels read and write in place, so a
+Architectures: cpu, cuda (torch and Taichi share the GPU's memory) and vulkan (any GPU with a
+Vulkan driver, NVIDIA, AMD or Intel, or Mesa's lavapipe on the CPU; torch cannot see its memory,
+so the simulator keeps its state in Taichi's device arrays, simulator.py). On the CPU and CUDA
+the simulator state lives in torch tensors that Taichi kernels read and write in place, so a
 re-initialisation (to switch precision) loses no data; only compiled kernels are rebuilt, and
 those come from the on-disk cache after the first run.
 """
@@ -18,7 +21,14 @@ import torch
 from voxtai.errors import VoxtaiError
 
 PRECISIONS = {"f64": torch.float64, "f32": torch.float32}
-ARCHES = ("cpu", "cuda")
+ARCHES = ("cpu", "cuda", "vulkan")
+TAICHI_ARCHES = {"cpu": lambda: _taichi().cpu, "cuda": lambda: _taichi().cuda, "vulkan": lambda: _taichi().vulkan}
+
+
+def _taichi():
+    import taichi
+
+    return taichi
 
 
 @dataclass(frozen=True)
@@ -32,7 +42,18 @@ class Backend:
 
     @property
     def device(self) -> torch.device:
+        """Where the simulator's torch tensors live (a Vulkan GPU's memory is Taichi's alone)."""
         return torch.device("cuda" if self.arch == "cuda" else "cpu")
+
+    @property
+    def resident(self) -> bool:
+        """State kept in Taichi's own device arrays between launches (torch cannot address them)."""
+        return self.arch == "vulkan"
+
+    @property
+    def gpu(self) -> bool:
+        """One thread per robot (no CPU thread-pool spreading, no serial small launches)."""
+        return self.arch != "cpu"
 
 
 _current: Backend | None = None
@@ -55,14 +76,17 @@ def use_backend(arch: str = "cpu", precision: str = "f64") -> Backend:
         return wanted
     if arch == "cuda" and not torch.cuda.is_available():
         raise VoxtaiError("arch 'cuda' asked for, but torch sees no CUDA GPU on this machine")
+    if arch == "vulkan" and not has_vulkan_device():
+        raise VoxtaiError("arch 'vulkan' asked for, but there is no Vulkan device on this machine (a GPU "
+                          "driver, or on Debian the software one: apt-get install mesa-vulkan-drivers libvulkan1)")
     import taichi as ti
 
-    threads = os.environ.get("VOXTAI_CPU_THREADS")  # set by launchers that share a node between tasks
+    threads = os.environ.get("VOXTAI_CPU_THREADS")  # set by launchers that share a node between jobs
     extra = {"cpu_max_num_threads": int(threads)} if threads else {}
     with contextlib.redirect_stdout(io.StringIO()):  # Taichi announces its arch on stdout
         ti.init(
             **extra,
-            arch=ti.cuda if arch == "cuda" else ti.cpu,
+            arch=TAICHI_ARCHES[arch](),
             default_fp=ti.f64 if precision == "f64" else ti.f32,
             default_ip=ti.i32,
             offline_cache=True,
@@ -70,11 +94,38 @@ def use_backend(arch: str = "cpu", precision: str = "f64") -> Backend:
             log_level=ti.WARN,
             fast_math=False,  # fidelity: no reassociation, no approximate division or sqrt
         )
-    if arch == "cuda" and ti.lang.impl.current_cfg().arch != ti.cuda:
-        raise VoxtaiError("Taichi could not start on CUDA on this machine")
+    if ti.lang.impl.current_cfg().arch != TAICHI_ARCHES[arch]():  # Taichi falls back to the CPU silently
+        raise VoxtaiError(f"Taichi could not start on {arch} on this machine")
     _current = wanted
     return wanted
 
 
 def current_backend() -> Backend | None:
     return _current
+
+
+def has_vulkan_device() -> bool:
+    """A Vulkan loader with at least one physical device (asked of the loader directly: Taichi
+    falls back to the CPU with only a warning when it finds none)."""
+    import ctypes
+
+    try:
+        vk = ctypes.CDLL("libvulkan.so.1")
+    except OSError:
+        return False
+
+    class InstanceCreateInfo(ctypes.Structure):
+        _fields_ = [("sType", ctypes.c_int), ("pNext", ctypes.c_void_p), ("flags", ctypes.c_uint),
+                    ("pApplicationInfo", ctypes.c_void_p), ("enabledLayerCount", ctypes.c_uint),
+                    ("ppEnabledLayerNames", ctypes.c_void_p), ("enabledExtensionCount", ctypes.c_uint),
+                    ("ppEnabledExtensionNames", ctypes.c_void_p)]
+
+    instance, count = ctypes.c_void_p(), ctypes.c_uint(0)
+    info = InstanceCreateInfo(1, None, 0, None, 0, None, 0, None)  # 1: VK_STRUCTURE_TYPE_INSTANCE_CREATE_INFO
+    if vk.vkCreateInstance(ctypes.byref(info), None, ctypes.byref(instance)) != 0:
+        return False
+    try:
+        vk.vkEnumeratePhysicalDevices(instance, ctypes.byref(count), None)
+    finally:
+        vk.vkDestroyInstance(instance, None)
+    return count.value > 0

@@ -28,6 +28,7 @@ say what is real):
 
 import taichi as ti
 
+from voxtai.sim import fmath
 from voxtai.sim.batch import VOX_EDGES, VOX_FLAGS, VOX_INFO, VOX_POINTS
 from voxtai.sim.body import RIGID
 
@@ -253,7 +254,7 @@ def penetrate(C: tmpl, times, mc: tmpl, mu: tmpl, mids: tmpl, mflags: tmpl, fc: 
                     q = -q
                     tau = -tau
                 n_len = length(normal)
-                friction = tau * FRICTION_GAIN * (-1.0) * DYNAMIC_FRICTION * n_len * ti.tanh(
+                friction = tau * FRICTION_GAIN * (-1.0) * DYNAMIC_FRICTION * n_len * fmath.tanh(
                     q / (DYNAMIC_FRICTION * n_len))
                 add_contact(C, pid, normal + damp_p, times)
                 add_contact(C, fids[sa], -(normal / 2 + damp_a / 2), times)
@@ -440,7 +441,7 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
         if SP[2 * i + 1] < 0:
             normal = SP[2 * i + 1] * (-K_GROUND_PLANE)
             F[2 * i + 1] += normal
-            F[2 * i] += -2.0 * (normal * ti.tanh((SV[2 * i] * normal) * 0.2))
+            F[2 * i] += -2.0 * (normal * fmath.tanh((SV[2 * i] * normal) * 0.2))
 
 
 @ti.func

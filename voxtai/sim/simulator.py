@@ -152,7 +152,7 @@ class BatchSim:
         t = self.topology
         work_s = self.batch_size * n_steps * kernels.ROBOT_STEP_CPU_S[self.backend.precision]
         serial = serial_pays(work_s, self.backend.arch)
-        spread = 1 if self.backend.arch == "cuda" or serial else self.substeps.CPU_SPREAD
+        spread = 1 if self.backend.gpu or serial else self.substeps.CPU_SPREAD
         g = self.terrain
         self.substeps.advance(n_steps, spread, serial, *self._local_sizes, self.walker_ground, a, self.state, self.status,
                               self.metrics, t.counts, t.edges, t.edge_params, t.voxels, g.geometry, g.flags,

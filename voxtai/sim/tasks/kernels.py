@@ -20,6 +20,8 @@ one only by the summation order.
 
 import taichi as ti
 
+from voxtai.sim import fmath
+
 arr = ti.types.ndarray()
 
 ORIENTATION_PI = 3.1415926  # the constant EvoGym's orientation uses for its 2 pi flip
@@ -104,7 +106,7 @@ def orientation_kernel(serial: ti.template(), max_points: ti.template(), pos: ar
                 dot = NEAR_ONE
             if dot < -1.0:
                 dot = -NEAR_ONE
-            weighted[i] = ti.acos(dot) * mag_old
+            weighted[i] = fmath.acos(dot) * mag_old
             weights[i] = mag_old
             crosses[i] = u[0] * v[1] - u[1] * v[0]
         angle = packet_sum(weighted, n) / packet_sum(weights, n)

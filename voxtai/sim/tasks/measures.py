@@ -14,6 +14,7 @@ import torch
 
 from voxtai.sim.mesh import VOXEL_SIZE
 from voxtai.sim.tasks.kernels import hull_area_kernel, mean_point_kernel, orientation_kernel
+from voxtai.sim.backend import current_backend
 from voxtai.sim.threads import serial_pays
 
 # Each measure's work per robot on one CPU core (README's VM, the bench mix at batch 1024, 36-point
@@ -24,7 +25,7 @@ MEAN_POINT_S, ORIENTATION_S, HULL_AREA_S = 0.05e-6, 0.6e-6, 0.7e-6
 def mean_point(p: torch.Tensor, n_points: torch.Tensor) -> torch.Tensor:
     """(B, 2) plain mean of each robot's first n_points points, summed in index order (kernels.py)."""
     out = torch.zeros(p.shape[0], 2, dtype=p.dtype, device=p.device)
-    serial = serial_pays(p.shape[0] * MEAN_POINT_S, p.device.type)
+    serial = serial_pays(p.shape[0] * MEAN_POINT_S, current_backend().arch)
     mean_point_kernel(serial, p.contiguous(), n_points.contiguous(), out)
     return out
 
@@ -35,7 +36,7 @@ def orientation(p: torch.Tensor, start: torch.Tensor, n_points: torch.Tensor) ->
     reset, weighted by the reset offset's length, turned by the sign of the summed cross products
     (kernels.py, in EvoGym's summation order)."""
     out = torch.zeros(p.shape[0], dtype=p.dtype, device=p.device)
-    serial = serial_pays(p.shape[0] * ORIENTATION_S, p.device.type)
+    serial = serial_pays(p.shape[0] * ORIENTATION_S, current_backend().arch)
     orientation_kernel(serial, p.shape[1], p.contiguous(), start.contiguous(), n_points.contiguous(), out)
     return out
 
@@ -73,6 +74,6 @@ def span(p: torch.Tensor, mask: torch.Tensor, axis: int) -> torch.Tensor:
 def hull_area(p: torch.Tensor, n_points: torch.Tensor) -> torch.Tensor:
     """(B,) area of the convex hull of each robot's first n_points points (kernels.py)."""
     area = torch.zeros(p.shape[0], dtype=p.dtype, device=p.device)
-    serial = serial_pays(p.shape[0] * HULL_AREA_S, p.device.type)
+    serial = serial_pays(p.shape[0] * HULL_AREA_S, current_backend().arch)
     hull_area_kernel(serial, p.shape[1], p.contiguous(), n_points.contiguous(), area)
     return area
