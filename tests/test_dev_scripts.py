@@ -18,6 +18,7 @@ def run_script(*args: str) -> str:
     return done.stdout
 
 
+@pytest.mark.slow
 def test_ab_kernel_of_the_installed_kernel_against_itself_is_bit_identical():
     out = run_script("scripts/ab_kernel.py", "voxtai/sim/kernels.py", "--task", "Walker-v0", "--batch", "4",
                      "--pairs", "3")
@@ -33,6 +34,7 @@ def test_bench_divider_times_three_loops():
     assert "worm: 47 edges" in out
 
 
+@pytest.mark.slow
 def test_bench_bound_times_the_bench_and_the_held_kernel():
     out = run_script("scripts/bench_bound.py", "--tasks", "Flipper-v0", "--batch", "4", "--steps", "4", "--hold", "2",
                      "--rounds", "1")
@@ -42,6 +44,7 @@ def test_bench_bound_times_the_bench_and_the_held_kernel():
     assert all(r > 0 for r in rates)  # bench, no task layer, held (robot-steps/s), us per robot-step
 
 
+@pytest.mark.slow
 def test_ab_kernel_against_another_copy_as_base(tmp_path):
     base = tmp_path / "base_kernels.py"
     base.write_text((ROOT / "voxtai/sim/kernels.py").read_text())
@@ -66,6 +69,7 @@ def can_profile() -> bool:
 
 
 @pytest.mark.skipif(not can_profile(), reason="needs perf sampling and gdb attach rights")
+@pytest.mark.slow
 def test_profile_kernel_finds_the_substep_loop(tmp_path):
     out = run_script("scripts/profile_kernel.py", "--task", "Walker-v0", "--batch", "8", "--seconds", "2", "--top",
                      "3", "--out", str(tmp_path / "annotated.txt"))

@@ -122,7 +122,7 @@ def test_plot_writes_every_figure_as_png_and_pdf(results, tmp_path):
     text = (tmp_path / "report.md").read_text()
     assert "co-optimisation (4.1)" in text and "transfer (4.4)" in text
     assert (tmp_path / "report.csv").read_text().startswith("section,group,metric")
-    assert "modular champions fitter (mean)" in (tmp_path / "claims.md").read_text()
+    assert "modular champions fitter (mean), generation 20" in (tmp_path / "claims.md").read_text()
 
 
 def test_gait_strip_frame_count(tmp_path):
@@ -158,7 +158,7 @@ def test_plot_and_render_errors(tmp_path):
 def test_claims_put_each_paper_claim_against_the_study(results, tmp_path):
     runs, tables = find_runs([results])
     rows = {(c.section, c.claim): c for c in claims(runs, [r for t in tables for r in load_transfer(t)])}
-    mean = rows["4.1 co-optimisation", "modular champions fitter (mean)"]
+    mean = rows["4.1 co-optimisation", "modular champions fitter (mean), generation 20"]
     assert mean.p == pytest.approx(sps.ranksums(MODULAR, GLOBAL).pvalue) and mean.p < 0.05
     assert (mean.verdict, mean.n) == ("holds", "6 vs 6")
     # Both controllers' curves reach 80 % at the same generation: no difference, so not shown.
@@ -179,3 +179,25 @@ def test_claims_put_each_paper_claim_against_the_study(results, tmp_path):
     assert rows["4.3 joint training", "final fitness comparable"].verdict == "contradicted"
     md, _ = write_claims(list(rows.values()), tmp_path)
     assert md.read_text().count("\n| 4.") == sum(k[0].startswith("4.") for k in rows)
+
+
+def test_a_claim_of_no_difference_needs_an_equivalence_test():
+    from voxtai.analysis.claims import _comparable, tost_p
+
+    rng = np.random.default_rng(0)
+    a, b = 10 + rng.normal(0, 0.1, 40), 10 + rng.normal(0, 0.1, 40)
+    verdict, p, note = _comparable(a, b)  # tight and large: within 10 % of the mean, shown
+    assert verdict == "holds (equivalent)" and p > 0.05 and tost_p(a, b, 1.0) < 1e-6
+    wide = np.array([5.0, 7.0, 9.0, 4.0, 6.5]), np.array([6.0, 4.5, 8.0, 7.5, 5.0])
+    verdict, p, note = _comparable(*wide)  # n = 5 and a wide spread: nothing shown either way
+    assert verdict == "no difference found at n = 5 vs 5" and p > 0.05 and "not shown equivalent" in note
+    assert _comparable(MODULAR, GLOBAL)[0] == "contradicted"
+    assert np.isnan(tost_p([1.0], [1.0, 2.0], 0.5))
+
+
+def test_a_longer_co_optimisation_is_quoted_at_generation_500_and_at_its_end(tmp_path):
+    for c, finals in (("modular", MODULAR), ("global", GLOBAL)):
+        _write_run(tmp_path / f"coopt-{c}", RunConfig(controller=c, reps=6, generations=600), finals, gens=600)
+    runs, _ = find_runs([tmp_path])
+    names = [c.claim for c in claims(runs, []) if c.claim.startswith("modular champions fitter")]
+    assert names == ["modular champions fitter (mean), generation 500", "modular champions fitter (mean), generation 600"]

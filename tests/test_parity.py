@@ -49,6 +49,7 @@ def test_rewards_are_com_differences(replayed):
     assert np.allclose(ours.reward, np.diff(com), atol=1e-14, rtol=0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["walker_biped_sine", "walker_worm_sine"])
 def test_float32_runs_and_drifts_only_slowly(case_files, name):
     from voxtai.sim.replay import load_case, replay

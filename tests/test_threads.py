@@ -11,7 +11,8 @@ from voxtai.sim.simulator import BatchSim
 from voxtai.sim.tasks import TaskRun, measures
 
 
-@pytest.mark.parametrize("task", ["Walker-v0", "Flipper-v0", "AreaMaximizer-v0"])
+@pytest.mark.parametrize("task", ["Walker-v0", pytest.param("Flipper-v0", marks=pytest.mark.slow),
+                                  pytest.param("AreaMaximizer-v0", marks=pytest.mark.slow)])
 def test_serial_and_pool_launches_agree_to_the_bit(task, monkeypatch):
     """The kernel and the task measures (orientation on Flipper-v0, hull area on
     AreaMaximizer-v0), all serial or all on the pool, over a few steps of a mixed batch."""

@@ -63,7 +63,7 @@ QUARTER_PI = math.pi / 4
 
 @ti.func
 def _horner(coeffs: ti.template(), x):
-    acc = x * 0.0 + coeffs[len(coeffs) - 1]
+    acc = x * 0.0 + coeffs[ti.static(len(coeffs) - 1)]
     for k in ti.static(range(len(coeffs) - 2, -1, -1)):
         acc = acc * x + coeffs[k]
     return acc
