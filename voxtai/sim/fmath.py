@@ -123,19 +123,9 @@ def _acos64(x):
 
 @ti.func
 def tanh(x):
-    out = x
-    if ti.static(_own_math()):
-        out = _tanh64(x)
-    else:
-        out = ti.tanh(x)
-    return out
+    return _tanh64(x) if ti.static(_own_math()) else ti.tanh(x)
 
 
 @ti.func
 def acos(x):
-    out = x
-    if ti.static(_own_math()):
-        out = _acos64(x)
-    else:
-        out = ti.acos(x)
-    return out
+    return _acos64(x) if ti.static(_own_math()) else ti.acos(x)
