@@ -14,14 +14,14 @@ from voxtai.errors import VoxtaiError
 from voxtai.control.observations import INPUTS
 from voxtai.sim.simulator import BatchSim
 from voxtai.study import load_study
-from voxtai.sim.tasks import TaskRun, sight_inputs
+from voxtai.sim.tasks import TaskRun, world_inputs
 
 
-def test_sight_inputs_per_task():
-    assert sight_inputs("Walker-v0") == 0
-    assert sight_inputs("UpStepper-v0") == 11  # floor, sight distance 5
-    assert sight_inputs("Climber-v2") == 7  # ceiling, sight distance 3
-    assert sight_inputs("Jumper-v0") == 5
+def test_world_inputs_per_task():
+    assert world_inputs("Walker-v0") == 0
+    assert world_inputs("UpStepper-v0") == 11  # floor, sight distance 5
+    assert world_inputs("Climber-v2") == 7  # ceiling, sight distance 3
+    assert world_inputs("Jumper-v0") == 5
     assert task_architecture("modular", "UpStepper-v0").inputs == INPUTS + 11
 
 
@@ -46,9 +46,9 @@ def test_controllers_see_the_terrain_ahead():
     genome = init_genomes(arch, 1, torch.Generator().manual_seed(0))
     sim = BatchSim([named_body("biped")], task="UpStepper-v0")
     run = TaskRun(sim, "UpStepper-v0")
-    seen = run.sight()
+    seen = run.world_inputs()
     assert seen.shape == (1, 11) and torch.equal(seen[0], run.observe()[0, -11:])
-    plain, _ = Bridge(sim, arch, genome, sight=run.sight)()
+    plain, _ = Bridge(sim, arch, genome, world=run.world_inputs)()
     blind, _ = Bridge(sim, arch, genome, sight=lambda: torch.zeros_like(seen))()
     assert not torch.equal(plain, blind)
 

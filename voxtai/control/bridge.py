@@ -5,7 +5,7 @@ modular controller each robot gets as many observation rows as the smallest buck
 25 cells) that holds its actuators, and robots of a bucket share one batched matmul. A robot's
 bucket depends only on its own body, so its actions still do not depend on the rest of the batch,
 while small bodies (the common case early in evolution) cost a third of a full 25-row pass.
-On a task with terrain sight, `sight()` gives the values appended to every row (observations.py).
+On a task with world inputs, `world()` gives the values appended to every row (observations.py).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import torch
 
 from voxtai.control.controllers import MIN_BLAS_DIM, Architecture, Policy
 from voxtai.control.observations import (ROW_WIDTH, CellLayout, block_table, cell_features, gather_rows,
-                                 global_observation, time_input, with_sight)
+                                 global_observation, time_input, with_world)
 from voxtai.sim.simulator import BatchSim
 
 ROW_BUCKETS = (MIN_BLAS_DIM, 2 * MIN_BLAS_DIM)
@@ -24,9 +24,9 @@ ROW_BUCKETS = (MIN_BLAS_DIM, 2 * MIN_BLAS_DIM)
 
 class Bridge:
     def __init__(self, sim: BatchSim, arch: Architecture, genomes: torch.Tensor, volume_bug: bool = False,
-                 sight: Callable[[], torch.Tensor] | None = None):
+                 world: Callable[[], torch.Tensor] | None = None):
         dev, dt = sim.backend.device, sim.backend.dtype
-        self.sim, self.arch, self.volume_bug, self.sight = sim, arch, volume_bug, sight
+        self.sim, self.arch, self.volume_bug, self.world = sim, arch, volume_bug, world
         self.layout = CellLayout.of(sim)
         self.policy = Policy.of(arch, genomes.to(device=dev, dtype=dt).contiguous())
         cells = self.layout.actuator_cells.shape[1]
@@ -51,18 +51,18 @@ class Bridge:
         sim, layout = self.sim, self.layout
         blocks = cell_features(sim, layout, self.volume_bug)
         clock = time_input(sim)
-        sight = self.sight() if self.sight is not None else None
+        world = self.world() if self.world is not None else None
         if self.arch.kind == "global":
             obs = global_observation(blocks, clock, layout, self.buffer)
-            if sight is not None:
-                obs = with_sight(obs, sight)
+            if world is not None:
+                obs = with_world(obs, world)
             return self.policy.actions(obs, layout.actuator_cells, sim.max_actuators), clock
         table = block_table(blocks, clock, layout)
         act = torch.ones((sim.batch_size, sim.max_actuators), dtype=blocks.dtype, device=blocks.device)
         for robots, size, policy, rows, buffer in self.groups:
             width = min(size, sim.max_actuators)
             obs = gather_rows(table, rows, buffer)
-            if sight is not None:
-                obs = with_sight(obs, sight[robots])
+            if world is not None:
+                obs = with_world(obs, world[robots])
             act[robots, :width] = policy.actions(obs, None, width)
         return act, clock

@@ -11,9 +11,9 @@ Rows are stored 8 * 26 = 208 wide: the 201 inputs, then 7 zeros, so that each ro
 gather from a per-robot table of 8-number blocks (padded grid cells, then [time, 0, ..., 0]) and
 rows stay 64-byte aligned for the matmul. Column 200 is time; columns 201-207 are always 0.
 
-On a task with terrain sight (floor or ceiling heights, tasks.sight_inputs) every row, global and
-modular alike, continues after the 201 inputs with the task's sight values (the same for all of a
-robot's rows: they describe the terrain around its COM), zero padded to a multiple of 8.
+On a task with world inputs (terrain sight, other bodies, goals: tasks.world_inputs) every row,
+global and modular alike, continues after the 201 inputs with those values (the same for all of a
+robot's rows: they describe the world around it), zero padded to a multiple of 8.
 """
 
 from __future__ import annotations
@@ -136,10 +136,10 @@ def row_width(inputs: int) -> int:
     return max(ROW_WIDTH, -(-inputs // CELL_FEATURES) * CELL_FEATURES)
 
 
-def with_sight(rows: torch.Tensor, sight: torch.Tensor) -> torch.Tensor:
-    """(B, ..., width) the paper's 201 inputs of each row, then the robot's sight values, zero padded."""
-    view = sight.view(sight.shape[0], *([1] * (rows.dim() - 2)), sight.shape[1]).expand(*rows.shape[:-1], -1)
-    inputs = INPUTS + sight.shape[1]
+def with_world(rows: torch.Tensor, world: torch.Tensor) -> torch.Tensor:
+    """(B, ..., width) the paper's 201 inputs of each row, then the robot's world inputs, zero padded."""
+    view = world.view(world.shape[0], *([1] * (rows.dim() - 2)), world.shape[1]).expand(*rows.shape[:-1], -1)
+    inputs = INPUTS + world.shape[1]
     return torch.nn.functional.pad(torch.cat([rows[..., :INPUTS], view], dim=-1), (0, row_width(inputs) - inputs))
 
 

@@ -2,7 +2,7 @@
 body or jointly on several, in one simulator batch, through the same `episodes.evaluate` that the
 paper's pipeline uses (controller queried every 4th step). On Walker-v0 an episode is the paper's
 (500 steps, its fitness); on any other task it is the task's own (its max_episode_steps, EvoGym's
-endings, fitness the summed task reward) and the controllers get the task's terrain sight too,
+endings, fitness the summed task reward) and the controllers get the task's world inputs too,
 so their genomes are longer there (`genome_size(controller, task)`).
 
     x = initial_genomes("modular", 16, seed=0)             # (16, 6497) float64

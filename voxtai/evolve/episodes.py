@@ -9,7 +9,8 @@ dx + 1[goal] - 3 1[unstable]. Multi-body individuals score the minimum over thei
 
 On any other task (`task`, tasks/) an episode is the task's own: it lasts the task's
 max_episode_steps (`steps` is Walker-v0's), ends where EvoGym's task ends it, and its fitness is
-the summed task reward; the controllers get the task's terrain sight after the paper's inputs.
+the summed task reward; the controllers get the task's world inputs (terrain sight, other bodies,
+goals) after the paper's inputs.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from voxtai.control.controllers import Architecture
 from voxtai.errors import VoxtaiError
 from voxtai.control.observations import INPUTS
 from voxtai.sim.simulator import BatchSim
-from voxtai.sim.tasks import DEFAULT_TASK, TaskRun, sight_inputs
+from voxtai.sim.tasks import DEFAULT_TASK, TaskRun, world_inputs
 
 FITNESS_KINDS = ("paper", "code")
 
@@ -51,8 +52,8 @@ class EpisodeConfig:
 
 
 def task_architecture(controller: str, task: str = DEFAULT_TASK) -> Architecture:
-    """The paper's controller with the task's terrain-sight inputs appended."""
-    return Architecture(controller, inputs=INPUTS + sight_inputs(task))
+    """The paper's controller with the task's world inputs appended."""
+    return Architecture(controller, inputs=INPUTS + world_inputs(task))
 
 
 @dataclass
@@ -88,8 +89,8 @@ def run_episodes(sim: BatchSim, arch: Architecture, genomes: torch.Tensor, confi
 
     `after_query(sim)` (e.g. a recorder) runs after each held action block."""
     run = None if config.task == DEFAULT_TASK else TaskRun(sim, config.task)
-    sight = run.sight if run is not None and run.task.sight_terms else None
-    to_actions = Bridge(sim, arch, genomes, config.volume_bug, sight)
+    world = run.world_inputs if run is not None and run.task.world_terms else None
+    to_actions = Bridge(sim, arch, genomes, config.volume_bug, world)
     steps = config.steps if run is None else run.limit
     queries = -(-steps // config.action_repeat)
     times, bridge = [], 0.0

@@ -1,37 +1,46 @@
-"""Meshes -> one padded structure-of-arrays batch (robot index first), with counts as masks.
+"""Scenes -> one padded structure-of-arrays batch (entry index first), with counts as masks.
 
-Padding entries are never read: every kernel loop runs to the robot's own count.
+Padding entries are never read: every kernel loop runs to the entry's own count.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from voxtai.sim.mesh import Mesh
 
+if TYPE_CHECKING:
+    from voxtai.sim.scene import Scene
+
 VOX_POINTS, VOX_EDGES, VOX_FLAGS, VOX_INFO = 0, 4, 8, 12  # column groups of Topology.voxels
+VOX_BODY = 15  # column of Topology.voxels: the body the voxel belongs to (0 = the robot)
+VOX_COLUMNS = 16
 
 
 @dataclass
 class Topology:
-    """Per-robot mesh structure on the device, constant through an episode: one table per kind of
-    element, which the kernel takes whole (Taichi's Python side spends about 10 us per array
-    argument on every call, a large share of a step at small batches). The named fields below are
-    views into the tables."""
+    """Per-entry mesh structure on the device (the robot and the world's other bodies, scene.py),
+    constant through an episode: one table per kind of element, which the kernel takes whole
+    (Taichi's Python side spends about 10 us per array argument on every call, a large share of a
+    step at small batches). The named fields below are views into the tables; the robot's points
+    and voxels come first in them."""
 
-    counts: torch.Tensor  # (B, 4) i32: points, edges, voxels, actuators
+    counts: torch.Tensor  # (B, 6) i32: points, edges, voxels, actuators; the robot's points, voxels
     edges: torch.Tensor  # (B, NE, 4) i32: ends a, b; driving actuators (-1 = none)
     edge_params: torch.Tensor  # (B, NE, 2) real: stiffness, build length
-    voxels: torch.Tensor  # (B, NV, 15) i32: corners, sides, side flags, row, col, material
+    voxels: torch.Tensor  # (B, NV, 16) i32: corners, sides, side flags, row, col, material, body
     rest_pos: torch.Tensor  # (B, NP, 2) real, the start positions
 
-    n_points = property(lambda t: t.counts[:, 0])
+    n_scene_points = property(lambda t: t.counts[:, 0])
     n_edges = property(lambda t: t.counts[:, 1])
-    n_voxels = property(lambda t: t.counts[:, 2])
+    n_scene_voxels = property(lambda t: t.counts[:, 2])
     n_actuators = property(lambda t: t.counts[:, 3])
+    n_points = property(lambda t: t.counts[:, 4])  # the robot's
+    n_voxels = property(lambda t: t.counts[:, 5])
     edge_ends = property(lambda t: t.edges[..., 0:2])
     edge_act = property(lambda t: t.edges[..., 2:4])
     edge_k = property(lambda t: t.edge_params[..., 0])
@@ -51,19 +60,21 @@ def side_flags(mesh: Mesh) -> np.ndarray:
     return flags
 
 
-def pack(meshes: list[Mesh], device: torch.device, dtype: torch.dtype) -> Topology:
+def pack(scenes: list[Scene], device: torch.device, dtype: torch.dtype) -> Topology:
+    meshes = [s.mesh for s in scenes]
     b = len(meshes)
     n_p = max(m.n_points for m in meshes)
     n_e = max(m.n_edges for m in meshes)
     n_v = max(m.n_voxels for m in meshes)
-    counts = np.array([[m.n_points, m.n_edges, m.n_voxels, m.n_actuators] for m in meshes], np.int32)
+    counts = np.array([[m.n_points, m.n_edges, m.n_voxels, m.n_actuators, s.robot_points, s.robot_voxels]
+                       for m, s in zip(meshes, scenes)], np.int32)
     edges = np.zeros((b, n_e, 4), np.int32)
     edges[..., 2:] = -1
     edge_params = np.zeros((b, n_e, 2))
     edge_params[..., 1] = 1.0
-    voxels = np.zeros((b, n_v, 15), np.int32)
+    voxels = np.zeros((b, n_v, VOX_COLUMNS), np.int32)
     rest_pos = np.zeros((b, n_p, 2))
-    for r, m in enumerate(meshes):
+    for r, (m, s) in enumerate(zip(meshes, scenes)):
         ne, nv = m.n_edges, m.n_voxels
         edges[r, :ne, 0:2] = m.edge_ends
         edges[r, :ne, 2:4] = m.edge_actuators
@@ -74,6 +85,7 @@ def pack(meshes: list[Mesh], device: torch.device, dtype: torch.dtype) -> Topolo
         voxels[r, :nv, VOX_FLAGS:VOX_FLAGS + 4] = side_flags(m)
         voxels[r, :nv, VOX_INFO:VOX_INFO + 2] = m.voxel_cell
         voxels[r, :nv, VOX_INFO + 2] = m.voxel_material
+        voxels[r, :nv, VOX_BODY] = s.voxel_body
         rest_pos[r, : m.n_points] = m.pos
 
     def on_device(a, real=False):

@@ -1,9 +1,11 @@
 """Substep kernels: EvoGym's physics for a whole batch of robots on one task's fixed terrain
-(physics spec §3-§5; Walker-v0's ground row as a fast path, any terrain through worlds.py).
+(physics spec §3-§5; Walker-v0's ground row as a fast path, any terrain through worlds.py), each
+robot with the world's other bodies where the task has them (scene.py).
 
-One Taichi thread advances one robot through all its env steps. The robot's point state and
-topology are loaded once per call into thread-local arrays (registers/stack, sized by the batch's
-bounding box), so the 30 substeps per step touch no global memory. Arithmetic runs in EvoGym's
+One Taichi thread advances one batch entry (a robot, and the bodies of its world) through all its
+env steps. The entry's point state and topology are loaded once per call into thread-local arrays
+(registers/stack, sized by the batch's largest entry), so the 30 substeps per step touch no global
+memory. Arithmetic runs in EvoGym's
 order (springs in edge order, constraints Jacobi then Gauss-Seidel, contacts in voxel-index
 order), so a robot's trajectory does not depend on what else is in the batch.
 
@@ -16,10 +18,10 @@ Global arrays are torch tensors passed as ndarrays, a few tables rather than one
 quantity because each argument costs Python time on every launch (B robots, padded; the counts
 say what is real):
   state   (4, B, NP, 2)  pos, vel (RK4 velocity), vel_true (finite difference), pos_last
-  counts  (B, 4) i32     points, edges, voxels, actuators
+  counts  (B, 6) i32     points, edges, voxels, actuators of the entry; the robot's points, voxels
   edges   (B, NE, 4) i32 ends a, b, driving actuators (-1 = none); (B, NE, 2) stiffness, build length
-  voxels  (B, NV, 15) i32 corners TL,TR,BR,BL; sides top,right,bottom,left; side flags (bit 0
-          surface, bit 1 stored against the outward cycle); row, col, material
+  voxels  (B, NV, 16) i32 corners TL,TR,BR,BL; sides top,right,bottom,left; side flags (bit 0
+          surface, bit 1 stored against the outward cycle); row, col, material; body (0 = robot)
   robots  (B, 4) i32 status [done, steps, unstable, goal]; (B, 4) real metrics
           [com_x, com_x at reset, last reward, reward sum]; (B, NA) actions
   terrain (NT, 12) corners and box, (NT, 4) i32 side flags, (2, rows + 1, cols + 1) i32 cells:
@@ -29,8 +31,8 @@ say what is real):
 import taichi as ti
 
 from voxtai.sim import fmath
-from voxtai.sim.batch import VOX_EDGES, VOX_FLAGS, VOX_INFO, VOX_POINTS
-from voxtai.sim.body import RIGID
+from voxtai.sim.batch import VOX_BODY, VOX_EDGES, VOX_FLAGS, VOX_INFO, VOX_POINTS
+from voxtai.sim.body import FIXED, RIGID
 
 arr = ti.types.ndarray()
 tmpl = ti.template()
@@ -265,29 +267,34 @@ def penetrate(C: tmpl, times, mc: tmpl, mu: tmpl, mids: tmpl, mflags: tmpl, fc: 
 
 
 @ti.func
+def pair_topology(x, y, VP: tmpl, VRC: tmpl):
+    """What the topology says about voxels X and Y of one body: bits 0-3 X's corners that are Y's
+    too, bits 4-7 Y's corners that are X's, FAR_PAIR when the two are not neighbours (touching
+    them is the self-collision EvoGym counts, spec §4)."""
+    bits = 0
+    for j in ti.static(range(4)):
+        for m in ti.static(range(4)):
+            if VP[x, j] == VP[y, m]:
+                bits |= (1 << j) | (1 << (4 + m))
+    if ti.abs(VRC[x, 0] - VRC[y, 0]) > 1 or ti.abs(VRC[x, 1] - VRC[y, 1]) > 1:
+        bits |= FAR_PAIR
+    return bits
+
+
+@ti.func
 def surface_pairs(pair_bits: tmpl, surface: tmpl, n_surf, VP: tmpl, VRC: tmpl):
-    """What the topology says about every pair of surface voxels X < Y, in contacts()' order:
-    bits 0-3 X's corners that are Y's too, bits 4-7 Y's corners that are X's, FAR_PAIR when the
-    two are not neighbours (touching them is the self-collision EvoGym counts, spec §4)."""
+    """pair_topology() of every pair of surface voxels X < Y, in contacts()' order."""
     k = 0
     for ix in range(n_surf):
-        x = surface[ix]
         for iy in range(ix + 1, n_surf):
-            y = surface[iy]
-            bits = 0
-            for j in ti.static(range(4)):
-                for m in ti.static(range(4)):
-                    if VP[x, j] == VP[y, m]:
-                        bits |= (1 << j) | (1 << (4 + m))
-            if ti.abs(VRC[x, 0] - VRC[y, 0]) > 1 or ti.abs(VRC[x, 1] - VRC[y, 1]) > 1:
-                bits |= FAR_PAIR
-            pair_bits[k] = bits
+            pair_bits[k] = pair_topology(surface[ix], surface[iy], VP, VRC)
             k += 1
 
 
 @ti.func
-def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP: tmpl, VF: tmpl,
-             pair_bits: tmpl, walker: tmpl, ter_geom: tmpl, ter_flags: tmpl, ter_cells: tmpl):
+def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move, n, VP: tmpl, VF: tmpl,
+             VRC: tmpl, VB: tmpl, pair_bits: tmpl, walker: tmpl, scene: tmpl, ter_geom: tmpl, ter_flags: tmpl,
+             ter_cells: tmpl):
     """Contact forces C from P and vel_true U; returns the instability count (spec §3.6, §4).
 
     As in EvoGym, a touching pair of robot surface voxels contributes R(X->Y) and R(Y->X) twice
@@ -301,6 +308,13 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
     task's surface terrain voxels (worlds.TerrainArrays), found through their cell grid: the cells
     around X's box, column by column, each row bottom to top (on a one-row ground the same pairs
     in the same order as Walker-v0's).
+
+    With `scene` set the entry holds several bodies (VB: each voxel's body). A touching pair within
+    one body counts twice, as the robot's own pairs do (its shared corners found on the spot,
+    pair_bits is not used); a pair of two bodies once each way, as a body and the terrain; only the
+    robot's own pairs count for the instability check. The first `n_move` surface voxels have a
+    corner that can move; the others are pinned by fixed voxels (all four corners fixed), and a
+    pair of two pinned voxels moves nothing, so X runs over the first n_move only.
     """
     for j in range(2 * n):
         C[j] = 0.0
@@ -315,7 +329,7 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
         box[ix, 0], box[ix, 1], box[ix, 2], box[ix, 3] = lo[0], lo[1], hi[0], hi[1]
     overlaps = 0
     k = 0  # pair index, in the loops' order
-    for ix in range(n_surf):
+    for ix in range(n_move):
         x = surface[ix]
         xc, xu, xids, xflags = robot_voxel(x, P, U, VP, VF)
         yc = ti.Matrix.zero(float, 4, 2)
@@ -366,8 +380,17 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n, VP:
             if iy < n_surf:
                 if box[iy, 0] <= x_hi[0] and x_lo[0] <= box[iy, 2] and box[iy, 1] <= x_hi[1] and x_lo[1] <= box[iy, 3]:
                     touching = True
-                    times = 2  # EvoGym visits both (X, Y) and (Y, X); each runs R both ways
-                    bits = pair_bits[k]
+                    bits = 0
+                    if ti.static(scene):
+                        y = surface[iy]
+                        if VB[x] == VB[y]:
+                            times = 2
+                            bits = pair_topology(x, y, VP, VRC)
+                            if VB[x] != 0:
+                                bits &= ~FAR_PAIR
+                    else:
+                        times = 2  # EvoGym visits both (X, Y) and (Y, X); each runs R both ways
+                        bits = pair_bits[k]
                     shared_x, shared_y = bits & 15, (bits >> 4) & 15
                     if bits & FAR_PAIR:
                         overlaps += 2  # the check counts ordered pairs
@@ -461,7 +484,7 @@ def limit_correction(P: tmpl, ia, ib, l0, lo: ti.template(), hi: ti.template(), 
 
 @ti.func
 def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, hits: tmpl, ne, EA: tmpl, EB: tmpl, EL0: tmpl, lo2: tmpl,
-                hi2: tmpl, rigid: tmpl, n_rigid):
+                hi2: tmpl, rigid: tmpl, n_rigid, scene: tmpl, FX: tmpl):
     """Position projection (spec §3.5): +-25 % on all edges (Jacobi), then +-3 % on the rigid
     voxels' sides (Gauss-Seidel, voxel by voxel, sides top, right, bottom, left).
 
@@ -470,7 +493,8 @@ def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, hits: tmpl, ne, EA: tmpl, EB: tmpl,
     x = -0.0, and no position is -0.0: a sum is -0.0 only if both its terms are). So a test of
     the squared length against bounds widened by LIMIT_MARGIN, far beyond the test's round-off in
     either precision (lo2, hi2), lists the edges that may be out, in edge order, and only those
-    pay the square root and divisions and move their points."""
+    pay the square root and divisions and move their points. In a `scene`, the +-25 % correction
+    leaves fixed points (FX) where they are, as EvoGym's does."""
     n_hits = 0
     for e in range(ne):
         q = squared_length(point(P, EA[e]) - point(P, EB[e]))
@@ -483,18 +507,32 @@ def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, hits: tmpl, ne, EA: tmpl, EB: tmpl,
         CY[k] = c[1]
     for k in range(n_hits):
         ia = EA[hits[k]]
-        P[2 * ia] -= CX[k] * 0.8
-        P[2 * ia + 1] -= CY[k] * 0.8
+        if ti.static(scene):
+            P[2 * ia] -= ti.select(FX[2 * ia] == 1, 0.0, CX[k] * 0.8)
+            P[2 * ia + 1] -= ti.select(FX[2 * ia] == 1, 0.0, CY[k] * 0.8)
+        else:
+            P[2 * ia] -= CX[k] * 0.8
+            P[2 * ia + 1] -= CY[k] * 0.8
     for k in range(n_hits):
         ib = EB[hits[k]]
-        P[2 * ib] += CX[k] * 0.8
-        P[2 * ib + 1] += CY[k] * 0.8
+        if ti.static(scene):
+            P[2 * ib] += ti.select(FX[2 * ib] == 1, 0.0, CX[k] * 0.8)
+            P[2 * ib + 1] += ti.select(FX[2 * ib] == 1, 0.0, CY[k] * 0.8)
+        else:
+            P[2 * ib] += CX[k] * 0.8
+            P[2 * ib + 1] += CY[k] * 0.8
     for j in range(n_rigid):
         e = rigid[j]
         ia, ib = EA[e], EB[e]
         c = limit_correction(P, ia, ib, EL0[e], 0.97, 1.03, False)
         set_point(P, ia, point(P, ia) - c * 0.5)
         set_point(P, ib, point(P, ib) + c * 0.5)
+
+
+@ti.func
+def pinned(v, VP: tmpl, FX: tmpl):
+    """Voxel v has all four corners fixed (always False outside a scene: FX is all zero)."""
+    return FX[2 * VP[v, 0]] & FX[2 * VP[v, 1]] & FX[2 * VP[v, 2]] & FX[2 * VP[v, 3]] == 1
 
 
 @ti.func
@@ -507,14 +545,16 @@ def com_x(P: tmpl, n):
 
 @ti.kernel
 def advance(n_steps: ti.i32, spread: ti.template(), serial: ti.template(), max_points: ti.template(),
-            max_edges: ti.template(), max_voxels: ti.template(), walker: ti.template(), actions: arr, state: arr,
-            status: arr, metrics: arr, counts: arr, edges: arr, edge_params: arr, voxels: arr,
-            ter_geom: arr, ter_flags: arr, ter_cells: arr):
+            max_edges: ti.template(), max_voxels: ti.template(), walker: ti.template(), scene: ti.template(),
+            actions: arr, state: arr, status: arr, metrics: arr, counts: arr, edges: arr, edge_params: arr,
+            voxels: arr, ter_geom: arr, ter_flags: arr, ter_cells: arr):
     """Advance every unfinished robot by up to n_steps env steps with its held `actions`.
 
     With `walker` set the terrain is Walker-v0's ground and the kernel ends an episode at its goal;
     otherwise the terrain is the task's (`ter_*`, see contacts) and only instability ends one here
-    (the task's own goals are judged after each step, tasks.py)."""
+    (the task's own goals are judged after each step, tasks.py). With `scene` set each entry holds
+    the world's other bodies after the robot (scene.py): COM and instability are the robot's, and
+    fixed points (FX, the corners of fixed voxels) never move."""
     # Taichi's CPU backend hands each thread at least 512 consecutive iterations, which would put
     # a batch of up to 512 robots on one core. With spread = CPU_SPREAD robot b owns iterations
     # b * spread ... and the others are skipped (a few ns each, against ~1e5 cycles per
@@ -524,7 +564,7 @@ def advance(n_steps: ti.i32, spread: ti.template(), serial: ti.template(), max_p
     for task in range(status.shape[0] * spread):
         b = task // spread
         if task % spread == 0 and status[b, DONE] == 0:
-            n, ne, nv = counts[b, 0], counts[b, 1], counts[b, 2]
+            n, ne, nv, n_robot = counts[b, 0], counts[b, 1], counts[b, 2], counts[b, 4]
             # The robot's topology, copied once per call so the substep loops index local arrays.
             EA = ti.Vector.zero(ti.i32, max_edges)
             EB = ti.Vector.zero(ti.i32, max_edges)
@@ -538,6 +578,16 @@ def advance(n_steps: ti.i32, spread: ti.template(), serial: ti.template(), max_p
             LO2 = ti.Vector.zero(float, max_edges)  # squared-length bounds, see edge_limits
             HI2 = ti.Vector.zero(float, max_edges)
             hits = ti.Vector.zero(ti.i32, max_edges)
+            VB = ti.Vector.zero(ti.i32, max_voxels)  # each voxel's body (scene only)
+            FX = ti.Vector.zero(ti.i32, 2 * max_points)  # 1 at both coordinates of a fixed point (scene only)
+            if ti.static(scene):
+                for v in range(nv):
+                    VB[v] = voxels[b, v, VOX_BODY]
+                    if voxels[b, v, VOX_INFO + 2] == FIXED:
+                        for j in ti.static(range(4)):
+                            i = voxels[b, v, VOX_POINTS + j]
+                            FX[2 * i] = 1
+                            FX[2 * i + 1] = 1
             for e in range(ne):
                 EA[e], EB[e] = edges[b, e, 0], edges[b, e, 1]
                 EK[e], EL0[e] = edge_params[b, e, 0], edge_params[b, e, 1]
@@ -550,15 +600,26 @@ def advance(n_steps: ti.i32, spread: ti.template(), serial: ti.template(), max_p
                     VP[v, j] = voxels[b, v, VOX_POINTS + j]
                     VF[v, j] = voxels[b, v, VOX_FLAGS + j]
                 VRC[v, 0], VRC[v, 1] = voxels[b, v, VOX_INFO], voxels[b, v, VOX_INFO + 1]
-                if (VF[v, 0] | VF[v, 1] | VF[v, 2] | VF[v, 3]) & 1:
+                if (VF[v, 0] | VF[v, 1] | VF[v, 2] | VF[v, 3]) & 1 and not pinned(v, VP, FX):
                     surface[n_surf] = v
                     n_surf += 1
                 if voxels[b, v, VOX_INFO + 2] == RIGID:
                     for s in ti.static(range(4)):
                         rigid[n_rigid] = voxels[b, v, VOX_EDGES + s]
                         n_rigid += 1
-            pair_bits = ti.Vector.zero(ti.i32, max_voxels * (max_voxels - 1) // 2)
-            surface_pairs(pair_bits, surface, n_surf, VP, VRC)
+            n_move = n_surf  # surface voxels that can move, then the pinned ones
+            n_robot_surf = n_surf  # the robot's surface voxels: the instability check's threshold
+            if ti.static(scene):
+                for v in range(nv):
+                    if (VF[v, 0] | VF[v, 1] | VF[v, 2] | VF[v, 3]) & 1 and pinned(v, VP, FX):
+                        surface[n_surf] = v
+                        n_surf += 1
+                n_robot_surf = 0
+                for ix in range(n_move):
+                    n_robot_surf += ti.select(VB[surface[ix]] == 0, 1, 0)
+            pair_bits = ti.Vector.zero(ti.i32, 1 if ti.static(scene) else max_voxels * (max_voxels - 1) // 2)
+            if ti.static(not scene):
+                surface_pairs(pair_bits, surface, n_surf, VP, VRC)
             P = ti.Vector.zero(float, 2 * max_points)
             V = ti.Vector.zero(float, 2 * max_points)
             U = ti.Vector.zero(float, 2 * max_points)
@@ -596,12 +657,12 @@ def advance(n_steps: ti.i32, spread: ti.template(), serial: ti.template(), max_p
                 goal[e] = g
             for _ in range(n_steps):
                 if status[b, DONE] == 0:
-                    before = com_x(P, n)
+                    before = com_x(P, n_robot)
                     unstable = False
                     for _s in range(SUBSTEPS):
                         if not unstable:
-                            overlaps = contacts(P, U, C, box, surface, n_surf, n, VP, VF, pair_bits, walker,
-                                                ter_geom, ter_flags, ter_cells)
+                            overlaps = contacts(P, U, C, box, surface, n_surf, n_move, n, VP, VF, VRC, VB,
+                                                pair_bits, walker, scene, ter_geom, ter_flags, ter_cells)
                             for j in range(2 * n):
                                 P0[j] = P[j]
                                 V0[j] = V[j]
@@ -624,13 +685,17 @@ def advance(n_steps: ti.i32, spread: ti.template(), serial: ti.template(), max_p
                                     SP[j] = P0[j] + kp * half
                                     SV[j] = V0[j] + kv * half
                             for j in range(2 * n):
-                                P[j] = P0[j] + AP[j] / 6.0
-                                V[j] = V0[j] + AV[j] / 6.0
-                            edge_limits(P, EX, EY, hits, ne, EA, EB, EL0, LO2, HI2, rigid, n_rigid)
+                                if ti.static(scene):  # EvoGym zeroes the update of fixed points
+                                    P[j] = P0[j] + ti.select(FX[j] == 1, 0.0, AP[j] / 6.0)
+                                    V[j] = V0[j] + ti.select(FX[j] == 1, 0.0, AV[j] / 6.0)
+                                else:
+                                    P[j] = P0[j] + AP[j] / 6.0
+                                    V[j] = V0[j] + AV[j] / 6.0
+                            edge_limits(P, EX, EY, hits, ne, EA, EB, EL0, LO2, HI2, rigid, n_rigid, scene, FX)
                             for j in range(2 * n):
                                 U[j] = (P[j] - Q[j]) / DT
                                 Q[j] = P[j]
-                            unstable = overlaps > n_surf
+                            unstable = overlaps > n_robot_surf
                     reward = 0.0
                     if unstable:  # EvoGym keeps the last snapshot and ends the episode with -3
                         reward -= UNSTABLE_PENALTY
@@ -644,7 +709,7 @@ def advance(n_steps: ti.i32, spread: ti.template(), serial: ti.template(), max_p
                                 state[VEL_TRUE, b, i, k] = U[2 * i + k]
                                 state[POS_LAST, b, i, k] = Q[2 * i + k]
                         status[b, STEPS] += 1
-                        after = com_x(P, n)
+                        after = com_x(P, n_robot)
                         reward = after - before
                         metrics[b, COM_X] = after
                         if ti.static(walker):
@@ -658,10 +723,10 @@ def advance(n_steps: ti.i32, spread: ti.template(), serial: ti.template(), max_p
 
 @ti.kernel
 def measure_start(pos: arr, counts: arr, metrics: arr):
-    """COM x at reset, summed in the same order as every later step's COM."""
+    """The robot's COM x at reset, summed in the same order as every later step's COM."""
     for b in range(pos.shape[0]):
         total = 0.0
-        n = counts[b, 0]
+        n = counts[b, 4]
         for i in range(n):
             total += pos[b, i, 0]
         metrics[b, COM_X] = total / n

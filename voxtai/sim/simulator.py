@@ -1,4 +1,5 @@
-"""BatchSim: many heterogeneous robots advanced together on one task's terrain, state on the device.
+"""BatchSim: many heterogeneous robots advanced together on one task's terrain, each in its own copy
+of the task's world (the robot and the world's other bodies, scene.py), state on the device.
 
     sim = BatchSim([biped, worm], arch="cpu", precision="f64", task="Walker-v0")
     sim.step(actions)              # (B, max_actuators) target ratios, one env step (30 substeps)
@@ -6,7 +7,8 @@
 
 A finished robot (goal, instability) is frozen while the others go on. Walker-v0 runs on the
 kernel's analytic ground row (its `fast_ground`); every other task's terrain, from worlds.py,
-through the kernel's general terrain path.
+through the kernel's general terrain path. `pos` and the other point arrays hold an entry's robot
+points first, then its other bodies' (`body_points`).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from voxtai.sim.backend import Backend, use_backend
 from voxtai.sim.batch import pack
 from voxtai.errors import VoxtaiError
 from voxtai.sim.mesh import VOXEL_SIZE, build_mesh
+from voxtai.sim.scene import check_drawn_start, combine, drawn_start
 from voxtai.sim.threads import serial_pays
 from voxtai.sim.worlds import check_start, load_world, terrain_arrays
 
@@ -70,7 +73,8 @@ class BatchSim:
         dev, dt = self.backend.device, self.backend.dtype
         self.walker_ground = fast_ground and task == "Walker-v0"
         self.terrain = terrain_arrays(self.world, dev, dt)
-        self.topology = pack(self.meshes, dev, dt)
+        self.scenes = [combine(m, self.world) for m in self.meshes]
+        self.topology = pack(self.scenes, dev, dt)
         shape_p = self.topology.rest_pos.shape
         b = len(self.meshes)
         self.n_actuators = self.topology.n_actuators.cpu().numpy()
@@ -82,16 +86,54 @@ class BatchSim:
         # One array for the point state, so the kernel takes it as one argument (batch.Topology).
         self.state = zeros(4, *shape_p)
         self.pos, self.vel, self.vel_true, self.pos_last = self.state.unbind(0)
-        # Sizes of the kernel's thread-local arrays: one compiled kernel per bounding-box size.
+        # Sizes of the kernel's thread-local arrays: one compiled kernel per bounding-box size (and
+        # world: its bodies' exact counts come on top of the robot's bound).
         rows, cols = max(m.body.shape[0] for m in self.meshes), max(m.body.shape[1] for m in self.meshes)
-        self._local_sizes = local_array_sizes(rows, cols)
+        extra = [sum(getattr(b.mesh, k) for b in self.world.bodies) for k in ("n_points", "n_edges", "n_voxels")]
+        self._local_sizes = tuple(a + e for a, e in zip(local_array_sizes(rows, cols), extra))
+        self.has_bodies = bool(self.world.bodies)
         self.status = zeros(b, 4, dtype=torch.int32)
         self.metrics = zeros(b, 4)
+        self.draw_offsets = np.zeros((b, 2), np.int64)  # cells the drawn bodies are moved by (worlds.World.drawn)
         self.reset()
 
     @property
     def batch_size(self) -> int:
         return len(self.meshes)
+
+    def place_drawn(self, offsets: np.ndarray, mask: np.ndarray | None = None) -> None:
+        """Put the drawn bodies of the entries in `mask` (all when None) at `offsets`, (B, 2) cells
+        from where the world file has them, as their start positions for the next reset."""
+        if not self.world.drawn:
+            raise VoxtaiError(f"{self.world.task} has no randomly placed bodies")
+        offsets = np.asarray(offsets, dtype=np.int64).reshape(self.batch_size, 2)
+        rows = np.arange(self.batch_size) if mask is None else np.flatnonzero(np.asarray(mask))
+        t = self.topology
+        for r in rows:
+            offset = tuple(int(v) for v in offsets[r])
+            check_drawn_start(self.world, self.meshes[r].body, self.names[r], offset)
+            start = drawn_start(self.world, self.scenes[r], offset)
+            t.rest_pos[r, : len(start)] = torch.from_numpy(start).to(t.rest_pos)
+            self.draw_offsets[r] = offset
+
+    def body_points(self, name: str) -> torch.Tensor:
+        """(B, n) indices of the points of body `name` ("robot" or one of the world's) in each entry
+        (the world's bodies follow the robot, whose point count varies; "robot" is padded with its
+        last point)."""
+        scene = self.scenes[0]
+        if name not in scene.names:
+            raise VoxtaiError(f"{self.world.task} has no body {name!r}; it has {', '.join(scene.names)}")
+        k = scene.names.index(name)
+        if k == 0:
+            n = self.topology.n_points.long()
+            return torch.minimum(torch.arange(int(n.max()), device=n.device)[None, :], n[:, None] - 1)
+        lo, hi = scene.point_ranges[k]
+        start = self.topology.n_points.long()[:, None] + (lo - scene.robot_points)
+        return start + torch.arange(hi - lo, device=start.device)[None, :]
+
+    def gather_points(self, field: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+        """(B, n, 2) rows `index` (B, n) of a point field (B, NP, 2)."""
+        return torch.gather(field, 1, index[..., None].expand(-1, -1, field.shape[-1]))
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """EvoGym's reset: rest positions, zero velocities, goals and rest lengths at build length.
@@ -154,9 +196,9 @@ class BatchSim:
         serial = serial_pays(work_s, self.backend.arch)
         spread = 1 if self.backend.gpu or serial else self.substeps.CPU_SPREAD
         g = self.terrain
-        self.substeps.advance(n_steps, spread, serial, *self._local_sizes, self.walker_ground, a, self.state, self.status,
-                              self.metrics, t.counts, t.edges, t.edge_params, t.voxels, g.geometry, g.flags,
-                              g.cells)
+        self.substeps.advance(n_steps, spread, serial, *self._local_sizes, self.walker_ground, self.has_bodies, a,
+                              self.state, self.status, self.metrics, t.counts, t.edges, t.edge_params, t.voxels,
+                              g.geometry, g.flags, g.cells)
 
     def halt(self, mask: torch.Tensor) -> None:
         """End the episodes of the robots in `mask` (e.g. at the time limit): they no longer move."""

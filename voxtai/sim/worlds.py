@@ -1,9 +1,12 @@
-"""Task worlds: fixed terrain and the robot's start cell, read from voxtai's own data files.
+"""Task worlds: fixed terrain, the world's other bodies and the robot's start cell, read from
+voxtai's own data files.
 
 `voxtai/sim/data/worlds/<task>.json` was exported from EvoGym 2.0.0 by `scripts/record_worlds.py`.
-Terrain objects are meshed like robots (physics spec §2), so their voxel corners carry EvoGym's
-exact coordinates; the kernel only needs the surface voxels, as corner, box and side-flag arrays
-plus a cell grid for its broad phase.
+Terrain objects (fixed voxels only, in the same place every episode) are meshed like robots
+(physics spec §2), so their voxel corners carry EvoGym's exact coordinates; the kernel only needs
+their surface voxels, as corner, box and side-flag arrays plus a cell grid for its broad phase.
+The other bodies (packages, beams, pegs that a random draw places) are simulated with the robot,
+in every batch entry (scene.py).
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ TASK_NAMES = (
     "Hurdler-v0", "GapJumper-v0", "PlatformJumper-v0", "Climber-v0", "Climber-v2", "Jumper-v0",
     "Flipper-v0", "Balancer-v0", "Balancer-v1", "AreaMaximizer-v0", "AreaMinimizer-v0",
     "WingspanMazimizer-v0", "HeightMaximizer-v0",
+    "BidirectionalWalker-v0", "Carrier-v0", "Carrier-v1", "Pusher-v0", "Pusher-v1", "Thrower-v0", "Catcher-v0",
+    "BeamToppler-v0", "BeamSlider-v0", "Lifter-v0",
 )
 
 
@@ -49,34 +54,49 @@ class World:
     robot_cell: tuple[int, int]
     sight_dist: int | None
     terrain: tuple[TerrainObject, ...]
+    bodies: tuple[TerrainObject, ...] = ()  # simulated with the robot, in load order (sorted by name)
+    drawn: tuple[str, ...] = ()  # the bodies the task's random draw moves (recorded at offset zero)
+
+    def body(self, name: str) -> TerrainObject:
+        return next(b for b in self.bodies if b.name == name)
+
+    def cells(self) -> dict[tuple[int, int], str]:
+        """World cell (x, y) -> the name of the terrain object or body that fills it."""
+        return {cell: t.name for t in self.terrain + self.bodies for cell in occupied(t.mesh.body, t.cell)}
+
+
+def occupied(structure: np.ndarray, cell: tuple[int, int]) -> list[tuple[int, int]]:
+    """World cells (x, y) of a structure whose array's lower-left corner is at `cell`."""
+    rows = structure.shape[0]
+    r, c = np.nonzero(structure)
+    return [(int(cell[0] + cc), int(cell[1] + rows - 1 - rr)) for rr, cc in zip(r, c)]
 
 
 @lru_cache(maxsize=None)
 def load_world(task: str) -> World:
     text = resources.files("voxtai.sim").joinpath("data", "worlds", f"{check_task(task)}.json").read_text()
     data = json.loads(text)
-    terrain = tuple(
-        TerrainObject(t["name"], tuple(t["cell"]), object_mesh(np.array(t["structure"]), tuple(t["cell"])),
-                      np.array(t["points"], dtype=np.float64))
-        for t in data["terrain"])
+
+    def objects(key):
+        return tuple(TerrainObject(t["name"], tuple(t["cell"]), object_mesh(np.array(t["structure"]), tuple(t["cell"])),
+                                   np.array(t["points"], dtype=np.float64))
+                     for t in data.get(key, []))
+
     return World(data["task"], int(data["max_episode_steps"]), tuple(data["robot_cell"]),
-                 data.get("sight_dist"), terrain)
+                 data.get("sight_dist"), objects("terrain"), objects("bodies"), tuple(data.get("draws", [])))
 
 
 def check_start(world: World, body: np.ndarray, name: str) -> None:
-    """EvoGym refuses a body whose voxels would overlap terrain at the task's start cell."""
-    x0, y0 = world.robot_cell
-    rows = body.shape[0]
-    r, c = np.nonzero(body)
-    robot = {(int(x0 + cc), int(y0 + rows - 1 - rr)) for rr, cc in zip(r, c)}
-    terrain = set()
-    for t in world.terrain:
-        tr, tc = np.nonzero(t.mesh.body)
-        terrain |= {(int(t.cell[0] + cc), int(t.cell[1] + t.mesh.body.shape[0] - 1 - rr)) for rr, cc in zip(tr, tc)}
-    clash = sorted(robot & terrain)
+    """EvoGym refuses a body whose voxels would overlap terrain, or another body, at the task's start
+    cell (the drawn bodies are checked where the draw puts them: scene.py)."""
+    taken = {cell: owner for cell, owner in world.cells().items() if owner not in world.drawn}
+    clash = sorted(cell for cell in occupied(body, world.robot_cell) if cell in taken)
     if clash:
-        raise VoxtaiError(f"{name}: does not fit {world.task}'s start area (body placed at cell {x0, y0} overlaps "
-                          f"its terrain at {', '.join(map(str, clash[:4]))}{' ...' if len(clash) > 4 else ''})")
+        owners = ", ".join(dict.fromkeys(taken[c] for c in clash))
+        what = "its terrain" if all(taken[c] in {t.name for t in world.terrain} for c in clash) else owners
+        raise VoxtaiError(f"{name}: does not fit {world.task}'s start area (body placed at cell "
+                          f"{world.robot_cell} overlaps {what} at {', '.join(map(str, clash[:4]))}"
+                          f"{' ...' if len(clash) > 4 else ''})")
 
 
 @dataclass
