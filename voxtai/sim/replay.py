@@ -1,12 +1,13 @@
 """Replay recorded action sequences in one batch and judge them against EvoGym's recordings.
 
-A case file (`tests/data/walker_*.npz` and `tests/data/tasks/*.npz`, formats in their
-REFERENCE.md) holds `body` and `actions` (T, n_actuators), optionally a `task` (default
-Walker-v0), and optionally EvoGym's `pos`, `obs`, `ens_envelope`, `ens_final_com_x` and
+A case file (`tests/data/walker_*.npz`, `tests/data/tasks/*.npz` and `tests/data/objects/*.npz`,
+formats in their REFERENCE.md) holds `body` and `actions` (T, n_actuators), optionally a `task`
+(default Walker-v0), optionally the task's `draws` at reset, and optionally EvoGym's `pos`,
+`pos_<body>` for the world's other bodies, `obs`, `ens_envelope`, `ens_final_com_x` and
 `ens_steps`. The parity criterion is the reference README's:
-  short horizon: every point within 1e-6 grid units of EvoGym (and every observation entry
-                 within 1e-6, where recorded) for the first half of the steps before chaos
-                 onset (first step where the re-run envelope exceeds 1e-6);
+  short horizon: every point of every simulated body within 1e-6 grid units of EvoGym (and every
+                 observation entry within 1e-6, where recorded) for the first half of the steps
+                 before chaos onset (first step where the re-run envelope exceeds 1e-6);
   long horizon:  final COM x inside the widened range of EvoGym and its re-runs, and an
                  episode length within 3 steps of theirs.
 """
@@ -25,6 +26,7 @@ from voxtai.files import atomic_write, npz_bytes
 from voxtai.sim.mesh import VOXEL_SIZE
 from voxtai.sim.simulator import BatchSim
 from voxtai.sim.tasks import TaskRun, get_task
+from voxtai.sim.tasks.draws import check_draw, padded
 
 SHORT_TOLERANCE = 1e-6  # grid units
 ONSET_THRESHOLD = 1e-6
@@ -48,6 +50,8 @@ class Trajectory:
     reward: np.ndarray  # (T,)
     done: np.ndarray  # (T,) bool: terminated (goal, fall, instability), not the time limit
     obs: np.ndarray | None = None  # (T+1, n_obs) the task's observation vectors
+    bodies: dict[str, np.ndarray] | None = None  # name -> (T+1, 2, n) the world's other bodies' points
+    draws: np.ndarray | None = None  # what the task drew (or was given) at reset
 
     @property
     def steps(self) -> int:
@@ -106,6 +110,9 @@ def load_case(path: str | Path, task: str | None = None) -> Case:
     for key in ("body", "actions"):
         if key not in arrays:
             raise VoxtaiError(f"{path}: the case has no {key!r} array")
+    for key, a in arrays.items():
+        if key.startswith("pos_") and (a.ndim != 3 or a.shape[1] != 2 or a.dtype.kind not in "iuf"):
+            raise VoxtaiError(f"{path.stem}: {key!r} has shape {a.shape}; expected (T+1, 2, n_points) numbers")
     name = path.stem
     body = validate_body(arrays["body"], name)
     for key, ndim in REFERENCE_NDIM.items():
@@ -128,6 +135,8 @@ def load_case(path: str | Path, task: str | None = None) -> Case:
         raise VoxtaiError(f"{name}: the case was recorded on {own}, not {task}")
     task = own or task or "Walker-v0"
     get_task(task)
+    if "draws" in arrays and len(arrays["draws"]):
+        check_draw(task, arrays["draws"], f"{name}: draws")
     return Case(name, body, actions, reference, task)
 
 
@@ -153,7 +162,11 @@ def replay(cases: list[Case], arch: str = "cpu", precision: str = "f64",
 def _replay_task(cases: list[Case], task: str, arch: str, precision: str, observe: bool) -> list[Trajectory]:
     sim = BatchSim([c.body for c in cases], names=[c.name for c in cases], arch=arch, precision=precision,
                    task=task)
-    run = TaskRun(sim, task)
+    given = [c.reference.get("draws") for c in cases]
+    draws = padded([np.asarray(g, np.float64) for g in given]) if all(g is not None and len(g) for g in given) else None
+    run = TaskRun(sim, task, seed=0, draws=draws)
+    others = [n for n in sim.scenes[0].names[1:]]
+    index = {n: sim.body_points(n) for n in others}
     lengths = np.array([len(c.actions) for c in cases])
     horizon = int(lengths.max())
     width = sim.max_actuators
@@ -163,6 +176,7 @@ def _replay_task(cases: list[Case], task: str, arch: str, precision: str, observ
         schedule[len(c.actions):, r, : c.actions.shape[1]] = 1.0  # never run: the robot is halted
     schedule = torch.from_numpy(schedule).to(device=sim.backend.device, dtype=sim.backend.dtype)
     pos, vel = [_host(sim.pos)], [_host(sim.vel)]
+    body_pos = {n: [_host(sim.gather_points(sim.pos, index[n]))] for n in others}
     obs = [_host(run.observe())] if observe else []
     rewards, dones = [], []
     ended = np.zeros(len(cases), dtype=bool)
@@ -171,6 +185,8 @@ def _replay_task(cases: list[Case], task: str, arch: str, precision: str, observ
         reward, terminated, truncated = run.step(schedule[t])
         pos.append(_host(sim.pos))
         vel.append(_host(sim.vel))
+        for n in others:
+            body_pos[n].append(_host(sim.gather_points(sim.pos, index[n])))
         if observe:
             obs.append(_host(run.observe()))
         rewards.append(_host(reward))
@@ -188,6 +204,7 @@ def _replay_task(cases: list[Case], task: str, arch: str, precision: str, observ
     pos_a, vel_a = np.stack(pos), np.stack(vel)
     rew_a, done_a = np.stack(rewards), np.stack(dones)
     obs_a = np.stack(obs) if observe else None
+    bodies_a = {n: np.stack(v) for n, v in body_pos.items()}
     sizes = run.obs_size.cpu().numpy()
     out = []
     for r, m in enumerate(sim.meshes):
@@ -198,6 +215,8 @@ def _replay_task(cases: list[Case], task: str, arch: str, precision: str, observ
             reward=rew_a[:steps, r].copy(),
             done=done_a[:steps, r].copy(),
             obs=None if obs_a is None else obs_a[: steps + 1, r, : sizes[r]].copy(),
+            bodies={n: a[: steps + 1, r].transpose(0, 2, 1) / VOXEL_SIZE for n, a in bodies_a.items()},
+            draws=run.draws[r][~np.isnan(run.draws[r])].copy(),
         ))
     return out
 
@@ -221,6 +240,13 @@ def parity(case: Case, ours: Trajectory) -> Parity | None:
     if ours.pos.shape[2] != ref_pos.shape[2]:
         raise VoxtaiError(f"{case.name}: EvoGym recorded {ref_pos.shape[2]} points, the mesh has {ours.pos.shape[2]}")
     short_error = float(np.abs(ours.pos[: common + 1] - ref_pos[: common + 1]).max())
+    for body, points in (ours.bodies or {}).items():
+        theirs = ref.get(f"pos_{body}")
+        if theirs is not None:
+            if theirs.shape[2] != points.shape[2]:
+                raise VoxtaiError(f"{case.name}: EvoGym recorded {theirs.shape[2]} points of {body}, ours has "
+                                  f"{points.shape[2]}")
+            short_error = max(short_error, float(np.abs(points[: common + 1] - theirs[: common + 1]).max()))
     obs_error = 0.0
     if "obs" in ref and ours.obs is not None:
         if ours.obs.shape[1] != ref["obs"].shape[1]:
@@ -246,4 +272,7 @@ def parity(case: Case, ours: Trajectory) -> Parity | None:
 
 def save_trajectory(path: Path, ours: Trajectory) -> None:
     extra = {} if ours.obs is None else {"obs": ours.obs}
+    extra.update({f"pos_{name}": points for name, points in (ours.bodies or {}).items()})
+    if ours.draws is not None and len(ours.draws):
+        extra["draws"] = ours.draws
     atomic_write(path, npz_bytes(pos=ours.pos, vel=ours.vel, reward=ours.reward, done=ours.done, **extra))

@@ -20,7 +20,7 @@ import numpy as np
 
 from voxtai.errors import VoxtaiError
 from voxtai.sim.mesh import Mesh, object_mesh
-from voxtai.sim.worlds import World, occupied
+from voxtai.sim.worlds import World, load_world, occupied
 
 
 @dataclass(frozen=True)
@@ -75,8 +75,8 @@ def combine(robot: Mesh, world: World) -> Scene:
 
 
 @lru_cache(maxsize=None)
-def _drawn_points(world: World, name: str, offset: tuple[int, int]) -> np.ndarray:
-    body = world.body(name)
+def _drawn_points(task: str, name: str, offset: tuple[int, int]) -> np.ndarray:
+    body = load_world(task).body(name)
     return object_mesh(body.mesh.body, (body.cell[0] + offset[0], body.cell[1] + offset[1])).pos
 
 
@@ -85,7 +85,7 @@ def drawn_start(world: World, scene: Scene, offset: tuple[int, int]) -> np.ndarr
     pos = scene.mesh.pos.copy()
     for name in world.drawn:
         lo, hi = scene.point_ranges[scene.names.index(name)]
-        pos[lo:hi] = _drawn_points(world, name, offset)
+        pos[lo:hi] = _drawn_points(world.task, name, offset)
     return pos
 
 
