@@ -115,8 +115,9 @@ def tasks(
     references: Optional[Path] = typer.Option(None, "--references", metavar="DIR",
                                               help="replay the EvoGym recordings in DIR (e.g. tests/data/tasks)"),
 ):
-    """Every task: episode length, observation layout and size (n = robot points), and with
-    --references the parity of its EvoGym recordings (cases passing short / long criterion)."""
+    """Every task: episode length, the bodies its world holds besides the robot, observation layout
+    and size (n = robot points), and with --references the parity of its EvoGym recordings (cases
+    passing short / long criterion)."""
     from voxtai.sim.tasks import TASKS
     from voxtai.sim.worlds import load_world
 
@@ -133,7 +134,7 @@ def tasks(
                 passed.setdefault(case.task, []).append((p.short_ok, p.long_ok))
     caption = None if references else "parity: add --references tests/data/tasks to replay the EvoGym recordings"
     table = Table(title="voxtai tasks (EvoGym 2.0.0)", caption=caption)
-    for col in ("task", "steps", "observation", "size", "parity short / long"):
+    for col in ("task", "steps", "bodies", "observation", "size", "parity short / long"):
         table.add_column(col)
     for name, task in TASKS.items():
         world = load_world(name)
@@ -142,7 +143,8 @@ def tasks(
         if name in passed:
             v = passed[name]
             verdict = f"{sum(a for a, _ in v)}/{len(v)} / {sum(b for _, b in v)}/{len(v)}"
-        table.add_row(name, str(world.max_episode_steps), " ".join(task.terms), f"{fixed} + 2n", verdict)
+        bodies = ", ".join(b.name + (" (drawn)" if b.name in world.drawn else "") for b in world.bodies) or "-"
+        table.add_row(name, str(world.max_episode_steps), bodies, " ".join(task.terms), f"{fixed} + 2n", verdict)
     console.print(table)
 
 

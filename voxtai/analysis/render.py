@@ -22,12 +22,13 @@ from voxtai.control.controllers import Architecture  # noqa: E402
 from voxtai.errors import VoxtaiError  # noqa: E402
 from voxtai.evolve.config import load_config  # noqa: E402
 from voxtai.evolve.episodes import EpisodeConfig, run_episodes, task_architecture  # noqa: E402
-from voxtai.sim.body import ACTUATORS, H_ACT, RIGID, SOFT, V_ACT, validate_body  # noqa: E402
+from voxtai.sim.body import ACTUATORS, FIXED, H_ACT, RIGID, SOFT, V_ACT, validate_body  # noqa: E402
 from voxtai.sim.mesh import VOXEL_SIZE  # noqa: E402
 from voxtai.sim.simulator import BatchSim  # noqa: E402
 from voxtai.sim.tasks import DEFAULT_TASK  # noqa: E402
 
-BASE_COLOURS = {RIGID: (0.0, 0.0, 0.0), SOFT: (0.6, 0.6, 0.6), H_ACT: (0.99, 0.55, 0.15), V_ACT: (0.2, 0.45, 0.9)}
+BASE_COLOURS = {RIGID: (0.0, 0.0, 0.0), SOFT: (0.6, 0.6, 0.6), H_ACT: (0.99, 0.55, 0.15), V_ACT: (0.2, 0.45, 0.9),
+                FIXED: (0.8, 0.8, 0.8)}  # fixed voxels of the world's bodies in the terrain's grey
 REST_VOLUME = VOXEL_SIZE * VOXEL_SIZE
 
 
@@ -36,7 +37,8 @@ class Gait:
     """Voxel corner polygons over an episode, every `stride` env steps."""
 
     steps: np.ndarray  # (F,) env step of each frame
-    polygons: np.ndarray  # (F, n_voxels, 4, 2) sim units, corners TL, TR, BR, BL
+    polygons: np.ndarray  # (F, n_voxels, 4, 2) sim units, corners TL, TR, BR, BL: the robot's voxels,
+    # then those of the world's other bodies (a carried package, a beam)
     volumes: np.ndarray  # (F, n_voxels)
     materials: np.ndarray  # (n_voxels,)
     terrain: np.ndarray  # (n_terrain_voxels, 4, 2) the task's fixed terrain, same corner order
@@ -48,7 +50,7 @@ def record_gait(body: np.ndarray, controller: str, genome: torch.Tensor, steps: 
     """Run one episode of `task` and keep every voxel's corners at each control step (every 4 env
     steps); `steps` is Walker-v0's episode length (other tasks run their own)."""
     sim = BatchSim([body], names=["rendered body"], precision=precision, task=task)
-    n_vox = sim.meshes[0].n_voxels
+    n_vox = sim.scenes[0].mesh.n_voxels
     frames, volumes, at = [], [], []
 
     def keep(s: BatchSim) -> None:
@@ -62,7 +64,7 @@ def record_gait(body: np.ndarray, controller: str, genome: torch.Tensor, steps: 
     config = EpisodeConfig(controller, steps=steps, precision=precision, task=task)
     run_episodes(sim, arch, arch.check(genome)[:1], config, keep)
     terrain = [t.mesh.pos[t.mesh.voxel_points] for t in sim.world.terrain]
-    return Gait(np.array(at), np.stack(frames), np.stack(volumes), sim.meshes[0].voxel_material.copy(),
+    return Gait(np.array(at), np.stack(frames), np.stack(volumes), sim.scenes[0].mesh.voxel_material.copy(),
                 np.concatenate(terrain) if terrain else np.zeros((0, 4, 2)), task)
 
 

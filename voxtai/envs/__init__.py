@@ -2,7 +2,7 @@
 
     import gymnasium as gym, voxtai.envs
     env = gym.make("voxtai/Walker-v0", body="biped")          # or gym.make("voxtai.envs:voxtai/Walker-v0", ...)
-    env = gym.make("voxtai/UpStepper-v0", body="biped")       # any of the 18 tasks of voxtai.sim.tasks
+    env = gym.make("voxtai/Carrier-v0", body="biped")         # any task of voxtai.sim.tasks
     vec = voxtai.envs.make_vec("Walker-v0", "biped", num_envs=64)
     fitness = voxtai.envs.evaluate(genomes, "biped", "modular", "Walker-v0")
 

@@ -1,11 +1,13 @@
-"""`gymnasium.make("voxtai/<task>", body=...)`: one robot on any of the 18 tasks, EvoGym's spaces
+"""`gymnasium.make("voxtai/<task>", body=...)`: one robot on any of voxtai's tasks, EvoGym's spaces
 and semantics.
 
 Observation, reward and termination are EvoGym 2.0.0's for the task (voxtai.sim.tasks: goals,
 falls, turning over, the instability penalty); the time limit comes from gymnasium's TimeLimit
 wrapper that `make` adds with the task's max_episode_steps, as EvoGym's registration does. One
 difference: after termination voxtai's simulator freezes the robot, so a further step without
-reset raises ResetNeeded instead of moving on.
+reset raises ResetNeeded instead of moving on. A task that draws at reset (Catcher-v0's package,
+BidirectionalWalker-v0's goals) draws from a generator that `reset(seed=...)` seeds; `options=
+{"draws": [...]}` gives the draw instead (voxtai.sim.tasks.draws).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ class VoxtaiEnv(OnTaskBatch, gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)  # the simulation itself is deterministic, as EvoGym's
-        self._batch.run.reset()
+        self._batch.run.reset(seed=seed, draws=(options or {}).get("draws"))
         return host(self._batch.run.observe())[0], {}
 
     def step(self, action):

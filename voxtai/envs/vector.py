@@ -61,7 +61,8 @@ class VoxtaiVectorEnv(OnTaskBatch, VectorEnv):
                 raise gym.error.Error(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},), "
                                       f"got {mask.dtype} {mask.shape}")
             mask = torch.from_numpy(mask).to(self._batch.device)
-        self._run.reset(mask)
+        first = seed[0] if isinstance(seed, (list, tuple)) else seed  # one stream for the copies' draws
+        self._run.reset(mask, seed=first, draws=None if options is None else options.get("draws"))
         return self._out(self._run.observe()), {}
 
     def step(self, actions):

@@ -20,7 +20,7 @@ import numpy as np
 
 from voxtai.errors import VoxtaiError
 from voxtai.sim.mesh import Mesh, object_mesh
-from voxtai.sim.worlds import World, load_world, occupied
+from voxtai.sim.worlds import World, load_world
 
 
 @dataclass(frozen=True)
@@ -87,16 +87,3 @@ def drawn_start(world: World, scene: Scene, offset: tuple[int, int]) -> np.ndarr
         lo, hi = scene.point_ranges[scene.names.index(name)]
         pos[lo:hi] = _drawn_points(world.task, name, offset)
     return pos
-
-
-def check_drawn_start(world: World, robot_body: np.ndarray, name: str, offset: tuple[int, int]) -> None:
-    """The drawn bodies at `offset` must not overlap the robot, the terrain or each other."""
-    taken = {cell: owner for cell, owner in world.cells().items() if owner not in world.drawn}
-    taken.update({cell: "the robot" for cell in occupied(robot_body, world.robot_cell)})
-    for body in world.drawn:
-        cell = world.body(body).cell
-        for c in occupied(world.body(body).mesh.body, (cell[0] + offset[0], cell[1] + offset[1])):
-            if c in taken:
-                raise VoxtaiError(f"{name}: {world.task}'s {body}, drawn at offset {offset}, overlaps "
-                                  f"{taken[c]} at {c}")
-            taken[c] = body

@@ -23,7 +23,7 @@ from voxtai.sim.backend import Backend, use_backend
 from voxtai.sim.batch import pack
 from voxtai.errors import VoxtaiError
 from voxtai.sim.mesh import VOXEL_SIZE, build_mesh
-from voxtai.sim.scene import check_drawn_start, combine, drawn_start
+from voxtai.sim.scene import combine, drawn_start
 from voxtai.sim.threads import serial_pays
 from voxtai.sim.worlds import check_start, load_world, terrain_arrays
 
@@ -86,12 +86,15 @@ class BatchSim:
         # One array for the point state, so the kernel takes it as one argument (batch.Topology).
         self.state = zeros(4, *shape_p)
         self.pos, self.vel, self.vel_true, self.pos_last = self.state.unbind(0)
-        # Sizes of the kernel's thread-local arrays: one compiled kernel per bounding-box size (and
-        # world: its bodies' exact counts come on top of the robot's bound).
+        # Sizes of the kernel's thread-local arrays: one compiled kernel per bounding-box size. A world
+        # with other bodies adds their counts, rounded up to a power of two so that worlds of similar
+        # size share one compiled kernel (its loops run to each entry's own counts).
         rows, cols = max(m.body.shape[0] for m in self.meshes), max(m.body.shape[1] for m in self.meshes)
-        extra = [sum(getattr(b.mesh, k) for b in self.world.bodies) for k in ("n_points", "n_edges", "n_voxels")]
-        self._local_sizes = tuple(a + e for a, e in zip(local_array_sizes(rows, cols), extra))
+        self._local_sizes = local_array_sizes(rows, cols)
         self.has_bodies = bool(self.world.bodies)
+        if self.has_bodies:
+            extra = [sum(getattr(b.mesh, k) for b in self.world.bodies) for k in ("n_points", "n_edges", "n_voxels")]
+            self._local_sizes = tuple(1 << (a + e - 1).bit_length() for a, e in zip(self._local_sizes, extra))
         self.status = zeros(b, 4, dtype=torch.int32)
         self.metrics = zeros(b, 4)
         self.draw_offsets = np.zeros((b, 2), np.int64)  # cells the drawn bodies are moved by (worlds.World.drawn)
@@ -111,7 +114,6 @@ class BatchSim:
         t = self.topology
         for r in rows:
             offset = tuple(int(v) for v in offsets[r])
-            check_drawn_start(self.world, self.meshes[r].body, self.names[r], offset)
             start = drawn_start(self.world, self.scenes[r], offset)
             t.rest_pos[r, : len(start)] = torch.from_numpy(start).to(t.rest_pos)
             self.draw_offsets[r] = offset

@@ -88,7 +88,7 @@ def load_world(task: str) -> World:
 
 def check_start(world: World, body: np.ndarray, name: str) -> None:
     """EvoGym refuses a body whose voxels would overlap terrain, or another body, at the task's start
-    cell (the drawn bodies are checked where the draw puts them: scene.py)."""
+    cell. (Bodies that a draw places, Catcher-v0's, lie far above any body's reach.)"""
     taken = {cell: owner for cell, owner in world.cells().items() if owner not in world.drawn}
     clash = sorted(cell for cell in occupied(body, world.robot_cell) if cell in taken)
     if clash:
