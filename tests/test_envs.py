@@ -12,6 +12,7 @@ from gymnasium.vector.utils import batch_space
 
 import voxtai.envs as ve
 from voxtai.sim.replay import load_case, short_horizon
+from voxtai.sim.tasks import TASKS
 
 DATA = Path(__file__).parent / "data"
 TASK_CASES = sorted((DATA / "tasks").glob("walker_v0_*.npz"))
@@ -54,6 +55,23 @@ def test_gymnasium_checker_passes_on_other_tasks(task):
     env = gym.make(f"voxtai/{task}", body="biped")
     assert env.spec.max_episode_steps == {"UpStepper-v0": 600, "Climber-v0": 400, "Balancer-v0": 600}[task]
     check_env(env.unwrapped, skip_render_check=True)
+
+
+@pytest.mark.filterwarnings("ignore:.*symmetric and normalized space", "ignore:.*is out of date")
+def test_gymnasium_checker_passes_on_every_task_with_other_bodies_or_draws():
+    from gymnasium.utils.env_checker import check_env
+
+    from voxtai.sim.worlds import load_world
+
+    tasks = [t for t in TASKS if load_world(t).bodies or t == "BidirectionalWalker-v0"]
+    assert len(tasks) == 10
+    for task in tasks:
+        env = gym.make(f"voxtai/{task}", body="biped")
+        assert env.spec.max_episode_steps == load_world(task).max_episode_steps
+        check_env(env.unwrapped, skip_render_check=True)
+        first, _ = env.reset(seed=5)
+        again, _ = env.reset(seed=5)
+        assert np.array_equal(first, again), task
 
 
 @pytest.mark.parametrize("path", TASK_CASES, ids=lambda p: p.stem)

@@ -57,6 +57,13 @@ GOAL_BONUS = 1.0
 ACTION_MIN, ACTION_MAX = 0.6, 1.6
 
 CPU_SPREAD = 512  # see advance()
+# Substeps per launch on Vulkan (see advance()): Mesa's llvmpipe, which lavapipe runs on, caps the
+# loop iterations of one shader invocation, all loops together, at 65535 (LP_MAX_TGSI_LOOP_ITERATIONS,
+# a compile-time constant of Mesa's gallivm); past it every loop runs its body once and exits, with no
+# error. One substep of a 16-point body takes about 3000 iterations, so a whole step (30 substeps)
+# per launch overruns it; one substep per launch stays far below it. It must divide SUBSTEPS.
+SPIRV_SUBSTEPS = 1
+assert SUBSTEPS % SPIRV_SUBSTEPS == 0
 # One robot-step's work on one CPU core, at the least, by precision: the bench mix takes 20-30 us in
 # f32 and 45-60 us in f64 on the README's VM. It decides which launches are too small for the
 # thread pool (threads.py).
@@ -544,17 +551,24 @@ def com_x(P: tmpl, n):
 
 
 @ti.kernel
-def advance(n_steps: ti.i32, spread: ti.template(), serial: ti.template(), max_points: ti.template(),
-            max_edges: ti.template(), max_voxels: ti.template(), walker: ti.template(), scene: ti.template(),
-            actions: arr, state: arr, status: arr, metrics: arr, counts: arr, edges: arr, edge_params: arr,
-            voxels: arr, ter_geom: arr, ter_flags: arr, ter_cells: arr):
+def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.template(), serial: ti.template(),
+            max_points: ti.template(), max_edges: ti.template(), max_voxels: ti.template(), walker: ti.template(),
+            scene: ti.template(), actions: arr, state: arr, status: arr, metrics: arr, counts: arr, edges: arr,
+            edge_params: arr, voxels: arr, ter_geom: arr, ter_flags: arr, ter_cells: arr):
     """Advance every unfinished robot by up to n_steps env steps with its held `actions`.
 
     With `walker` set the terrain is Walker-v0's ground and the kernel ends an episode at its goal;
     otherwise the terrain is the task's (`ter_*`, see contacts) and only instability ends one here
     (the task's own goals are judged after each step, tasks.py). With `scene` set each entry holds
     the world's other bodies after the robot (scene.py): COM and instability are the robot's, and
-    fixed points (FX, the corners of fixed voxels) never move."""
+    fixed points (FX, the corners of fixed voxels) never move.
+
+    `substeps` = SUBSTEPS (first = 0): whole env steps. Otherwise (Vulkan, SPIRV_SUBSTEPS) one call
+    runs substeps first ... first + substeps - 1 of a single env step (n_steps = 1) and writes the
+    point state back; the call that ends the step counts it and its reward, with the step's starting
+    COM taken from metrics (the previous step's COM, or the reset's, summed in the same order). A
+    robot that turns unstable is ended at once with EvoGym's penalty, and the caller puts back the
+    state it had at the start of the step (BatchSim.step)."""
     # Taichi's CPU backend hands each thread at least 512 consecutive iterations, which would put
     # a batch of up to 512 robots on one core. With spread = CPU_SPREAD robot b owns iterations
     # b * spread ... and the others are skipped (a few ns each, against ~1e5 cycles per
@@ -659,7 +673,7 @@ def advance(n_steps: ti.i32, spread: ti.template(), serial: ti.template(), max_p
                 if status[b, DONE] == 0:
                     before = com_x(P, n_robot)
                     unstable = False
-                    for _s in range(SUBSTEPS):
+                    for _s in range(substeps):
                         if not unstable:
                             overlaps = contacts(P, U, C, box, surface, n_surf, n_move, n, VP, VF, VRC, VB,
                                                 pair_bits, walker, scene, ter_geom, ter_flags, ter_cells)
@@ -696,6 +710,9 @@ def advance(n_steps: ti.i32, spread: ti.template(), serial: ti.template(), max_p
                                 U[j] = (P[j] - Q[j]) / DT
                                 Q[j] = P[j]
                             unstable = overlaps > n_robot_surf
+                    if ti.static(substeps != SUBSTEPS):
+                        before = metrics[b, COM_X]
+                    ends_step = first + substeps == SUBSTEPS
                     reward = 0.0
                     if unstable:  # EvoGym keeps the last snapshot and ends the episode with -3
                         reward -= UNSTABLE_PENALTY
@@ -708,17 +725,19 @@ def advance(n_steps: ti.i32, spread: ti.template(), serial: ti.template(), max_p
                                 state[VEL, b, i, k] = V[2 * i + k]
                                 state[VEL_TRUE, b, i, k] = U[2 * i + k]
                                 state[POS_LAST, b, i, k] = Q[2 * i + k]
-                        status[b, STEPS] += 1
-                        after = com_x(P, n_robot)
-                        reward = after - before
-                        metrics[b, COM_X] = after
-                        if ti.static(walker):
-                            if after > GOAL_X:
-                                reward += GOAL_BONUS
-                                status[b, DONE] = 1
-                                status[b, GOAL] = 1
-                    metrics[b, LAST_REWARD] = reward
-                    metrics[b, REWARD_SUM] += reward
+                        if ends_step:
+                            status[b, STEPS] += 1
+                            after = com_x(P, n_robot)
+                            reward = after - before
+                            metrics[b, COM_X] = after
+                            if ti.static(walker):
+                                if after > GOAL_X:
+                                    reward += GOAL_BONUS
+                                    status[b, DONE] = 1
+                                    status[b, GOAL] = 1
+                    if unstable or ends_step:
+                        metrics[b, LAST_REWARD] = reward
+                        metrics[b, REWARD_SUM] += reward
 
 
 @ti.kernel

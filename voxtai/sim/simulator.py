@@ -198,9 +198,27 @@ class BatchSim:
         serial = serial_pays(work_s, self.backend.arch)
         spread = 1 if self.backend.gpu or serial else self.substeps.CPU_SPREAD
         g = self.terrain
-        self.substeps.advance(n_steps, spread, serial, *self._local_sizes, self.walker_ground, self.has_bodies, a,
-                              self.state, self.status, self.metrics, t.counts, t.edges, t.edge_params, t.voxels,
-                              g.geometry, g.flags, g.cells)
+        k = self.substeps
+
+        def launch(steps: int, first: int, substeps: int) -> None:
+            k.advance(steps, first, substeps, spread, serial, *self._local_sizes, self.walker_ground, self.has_bodies,
+                      a, self.state, self.status, self.metrics, t.counts, t.edges, t.edge_params, t.voxels,
+                      g.geometry, g.flags, g.cells)
+
+        if self.backend.arch != "vulkan":
+            launch(n_steps, 0, k.SUBSTEPS)
+            return
+        # Vulkan: a few substeps per launch, under lavapipe's cap on one invocation's loop iterations
+        # (kernels.SPIRV_SUBSTEPS). A robot that turns unstable within a step gets back the state it
+        # had at the step's start, as in one launch per step, which does not write that state.
+        for _ in range(n_steps):
+            start = self.state.clone()
+            stable = self.status[:, k.UNSTABLE] == 0
+            for first in range(0, k.SUBSTEPS, k.SPIRV_SUBSTEPS):
+                launch(1, first, k.SPIRV_SUBSTEPS)
+            failed = stable & (self.status[:, k.UNSTABLE] != 0)
+            if bool(failed.any()):
+                self.state[:, failed] = start[:, failed]
 
     def halt(self, mask: torch.Tensor) -> None:
         """End the episodes of the robots in `mask` (e.g. at the time limit): they no longer move."""

@@ -126,9 +126,12 @@ def terrain_arrays(world: World, device: torch.device, dtype: torch.dtype) -> Te
         rows = m.body.shape[0]
         r, c = m.voxel_cell[surface].T
         cells.append(np.stack([t.cell[1] + rows - 1 - r, t.cell[0] + c], axis=1))
+    if not corners:  # no fixed terrain (Climber-v1: its pipe is a body): a grid of one empty cell, and
+        # one voxel row that no cell points to (Taichi takes no empty arrays)
+        corners, flags, cells = [np.zeros((1, 4, 2))], [np.zeros((1, 4), np.int32)], [np.zeros((0, 2), np.int64)]
     corners_a = np.concatenate(corners)
     cells_a = np.concatenate(cells)
-    n_rows, n_cols = cells_a.max(axis=0) + 1
+    n_rows, n_cols = cells_a.max(axis=0) + 1 if len(cells_a) else (1, 1)
     table = np.full((2, n_rows + 1, n_cols + 1), -1, dtype=np.int32)
     if len(np.unique(cells_a, axis=0)) != len(cells_a):
         raise VoxtaiError(f"{world.task}: two terrain voxels share a cell")
