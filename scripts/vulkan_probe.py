@@ -1,10 +1,8 @@
-"""The open Vulkan divergence (issue: the GPU path on lavapipe), reproduced in one step: two small
-bodies (16 and 18 points, 2 x 5 box) held still for one env step, float64. On the CPU the COM x
-barely moves and the bodies settle; on lavapipe (Mesa 22.3) the kernel's COM after the step is
-x_0 / n, as if only the first point had reached the kernel's thread-local arrays, and no point
-falls. In the 5 x 5 box kernel, bodies of up to 8 voxels agreed with the CPU to round-off and
-larger ones failed the same way. The same loads in small kernels do not fail (see the README's
-GPU section for what was ruled out). Usage: python scripts/vulkan_probe.py [cpu|vulkan]"""
+"""Lavapipe's loop cap, probed in one step: two small bodies (16 and 18 points, 2 x 5 box) held still
+for one env step, float64. When a whole step ran in one launch, llvmpipe's cap of 65535 loop
+iterations per shader invocation (all loops together) cut it short around substep 21: the COM
+after the step was x_0 / n and no point fell. With one substep per launch on Vulkan
+(kernels.SPIRV_SUBSTEPS) both backends print the same numbers. Usage: python scripts/vulkan_probe.py [cpu|vulkan]"""
 
 import sys
 

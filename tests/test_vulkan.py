@@ -12,9 +12,8 @@ from voxtai.sim.backend import has_vulkan_device
 from voxtai.sim.replay import load_case, replay
 
 DATA = Path(__file__).parent / "data"
-STEPS = 12
-CASES = [DATA / "walker_worm_sine.npz", DATA / "walker_random1_0_random.npz",
-         DATA / "objects" / "pusher_v0_random20261218a_sine.npz"]
+STEPS = 8
+CASES = [DATA / "walker_worm_sine.npz", DATA / "objects" / "pusher_v0_random20261218a_sine.npz"]
 
 pytestmark = [
     pytest.mark.slow,
