@@ -92,16 +92,19 @@ def _traverse(goal_x=None, bonus=2.0, flip=(math.pi / 2, 3 * math.pi / 2), fall_
     return judge
 
 
+def _ends_past(reward, passed, bonus=1.0):
+    """The bonus and the end of the episode where `passed` holds."""
+    return reward + bonus * passed, passed
+
+
 def _climb(goal_y=None, dx_weight=0.0):
     def judge(b, a, memory):
         reward = a.com[:, 1] - b.com[:, 1]
         if dx_weight:
             reward = reward + (a.com[:, 0] - b.com[:, 0]) * dx_weight
-        done = _none(a)
         if goal_y is not None:
-            done = a.com[:, 1] > goal_y
-            reward = reward + 1.0 * done
-        return reward, done
+            return _ends_past(reward, a.com[:, 1] > goal_y)
+        return reward, _none(a)
 
     return judge
 
@@ -146,11 +149,9 @@ def _package(weights=(0.75, 0.5), approach=True, low=0.0, goal_x=None):
         if approach:
             reward = reward + (torch.abs(b.com[:, 0] - bp[:, 0]) - torch.abs(a.com[:, 0] - ap[:, 0]))
         reward = reward + torch.where(ap[:, 1] < low, 10 * (ap[:, 1] - bp[:, 1]), 0.0)
-        done = _none(a)
         if goal_x is not None:
-            done = a.com[:, 0] > goal_x
-            reward = reward + 1.0 * done
-        return reward, done
+            return _ends_past(reward, a.com[:, 0] > goal_x)
+        return reward, _none(a)
 
     return judge
 
@@ -192,8 +193,7 @@ def _beam(topple: bool):
             reward = reward + (bb[:, 1] - ab[:, 1]) * 10
         else:
             reward = reward + (ab[:, 0] - bb[:, 0]) * 1.0
-        done = ab[:, 0] < 2 * H
-        return reward + 1.0 * done, done
+        return _ends_past(reward, ab[:, 0] < 2 * H)
 
     return judge
 
@@ -224,8 +224,7 @@ def _walk_to_goals(b, a, memory):
         reward = torch.where(judged, torch.abs(x - b.com[:, 0]) - dist, reward)
         reached = judged & (dist < 2 * H)
         current += reached.to(current.dtype)
-    done = current >= count
-    return reward + 1.0 * done, done
+    return _ends_past(reward, current >= count)
 
 
 STAIRS = ("vel", "ort", "rel", "floor")
