@@ -39,7 +39,7 @@ def test_task_fitness_is_the_summed_reward_and_the_episode_the_tasks():
 
 
 def test_controllers_see_the_terrain_ahead():
-    """Same genome, same body, the floor term changed: the sight inputs reach the actions."""
+    """Same genome, same body, the floor term changed: the world inputs reach the actions."""
     from voxtai.control.bridge import Bridge
 
     arch = task_architecture("modular", "UpStepper-v0")
@@ -49,7 +49,7 @@ def test_controllers_see_the_terrain_ahead():
     seen = run.world_inputs()
     assert seen.shape == (1, 11) and torch.equal(seen[0], run.observe()[0, -11:])
     plain, _ = Bridge(sim, arch, genome, world=run.world_inputs)()
-    blind, _ = Bridge(sim, arch, genome, sight=lambda: torch.zeros_like(seen))()
+    blind, _ = Bridge(sim, arch, genome, world=lambda: torch.zeros_like(seen))()
     assert not torch.equal(plain, blind)
 
 

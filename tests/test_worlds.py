@@ -1,4 +1,4 @@
-"""The recorded task worlds against EvoGym: terrain points and the robot's start placement."""
+"""The recorded task worlds against EvoGym: terrain and body points, and the start placements."""
 
 from pathlib import Path
 
@@ -8,15 +8,19 @@ import torch
 
 from voxtai.errors import VoxtaiError
 from voxtai.sim.mesh import VOXEL_SIZE, build_mesh
+from voxtai.sim.scene import combine, drawn_start
 from voxtai.sim.worlds import TASK_NAMES, load_world, terrain_arrays
 
-CASES = sorted((Path(__file__).parent / "data" / "tasks").glob("*.npz"))
+DATA = Path(__file__).parent / "data"
+CASES = [p for p in sorted(DATA.glob("tasks/*.npz")) + sorted(DATA.glob("objects/*.npz"))
+         if str(np.load(p)["task"]) in TASK_NAMES]
 
 
 @pytest.mark.parametrize("task", TASK_NAMES)
 def test_terrain_points_are_evogyms(task):
     """voxtai's terrain mesh of every object has EvoGym's points, bit for bit in voxel units."""
-    for t in load_world(task).terrain:
+    world = load_world(task)
+    for t in world.terrain + world.bodies:
         np.testing.assert_array_equal(t.mesh.pos.T / VOXEL_SIZE, t.evogym_points, err_msg=t.name)
 
 
@@ -32,6 +36,12 @@ def test_start_placement_is_evogyms(path):
         mesh = build_mesh(d["body"], origin=world.robot_cell)
         np.testing.assert_array_equal(mesh.pos.T / VOXEL_SIZE, d["pos"][0])
         assert len(d["reward"]) <= world.max_episode_steps
+        if world.bodies:  # the other bodies too, Catcher-v0's where its recorded draw put them
+            scene = combine(mesh, world)
+            offset = tuple(int(v) for v in d["draws"]) if world.drawn else (0, 0)
+            start = drawn_start(world, scene, offset) if world.drawn else scene.mesh.pos
+            for name, (lo, hi) in zip(scene.names[1:], scene.point_ranges[1:]):
+                np.testing.assert_array_equal(start[lo:hi].T / VOXEL_SIZE, d[f"pos_{name}"][0], err_msg=name)
 
 
 def test_terrain_arrays_index_surface_voxels():
