@@ -1,7 +1,7 @@
 """Runs carried to more generations, and runs rebuilt from their logs: both end with the files of
 a run that asked for that many generations from the start."""
 
-import gzip
+import lzma
 import os
 import shutil
 import signal
@@ -86,13 +86,28 @@ def test_fewer_generations_than_run_is_refused_in_one_line(runs, tmp_path, capsy
 def test_a_published_run_is_rebuilt_from_its_logs_and_carried_on_exactly(runs, tmp_path, capsys):
     long, short = runs
     out = tmp_path / "published"
-    publish(short, out)  # config.toml, fitness.csv, genealogy.csv.gz, the last genomes: no checkpoint
-    assert not (out / "checkpoint.npz").exists() and (out / "genealogy.csv.gz").exists()
+    publish(short, out)  # config.toml, fitness.csv, genealogy.csv.xz, the last genomes: no checkpoint
+    assert not (out / "checkpoint.npz").exists() and (out / "genealogy.csv.xz").exists()
     code, output = cli(capsys, "coopt", "--resume", "--out", out, "--generations", "16")
     assert code in (0, None), output
     same_run(out, long)
     assert (out / "checkpoint.npz").read_bytes() == (long / "checkpoint.npz").read_bytes()
-    assert not (out / "genealogy.csv.gz").exists()
+    assert not (out / "genealogy.csv.xz").exists()
+
+
+def test_a_run_published_with_a_gzip_genealogy_is_rebuilt_too(runs, tmp_path, capsys):
+    """The form published before xz (results/repro holds it) is still read."""
+    import gzip
+
+    long, short = runs
+    out = tmp_path / "published"
+    publish(short, out)
+    packed = out / "genealogy.csv.xz"
+    (out / "genealogy.csv.gz").write_bytes(gzip.compress(lzma.decompress(packed.read_bytes()), mtime=0))
+    packed.unlink()
+    code, output = cli(capsys, "coopt", "--resume", "--out", out, "--generations", "16")
+    assert code in (0, None), output
+    same_run(out, long)
 
 
 def _edit_row(text: str, row: int, column: int, value: str) -> str:
@@ -112,8 +127,8 @@ def test_logs_that_are_not_the_runs_are_refused_when_rebuilt(runs, tmp_path, cap
     _, short = runs
     out = tmp_path / "published"
     publish(short, out)
-    log = out / "genealogy.csv.gz"
-    log.write_bytes(gzip.compress(damage(gzip.decompress(log.read_bytes()).decode()).encode()))
+    log = out / "genealogy.csv.xz"
+    log.write_bytes(lzma.compress(damage(lzma.decompress(log.read_bytes()).decode()).encode()))
     line = one_line_error(*cli(capsys, "coopt", "--resume", "--out", out, "--generations", "16"), alone=False)
     assert message in line, line
 

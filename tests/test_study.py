@@ -93,7 +93,7 @@ def test_a_published_study_plots_to_the_same_report(tiny_study, tmp_path):
     published = tmp_path / "published"
     result = CliRunner().invoke(app, ["publish", str(out), "--out", str(published)])
     assert result.exit_code == 0, result.output
-    assert not list(published.rglob("checkpoint*")) and list(published.rglob("genealogy.csv.gz"))
+    assert not list(published.rglob("checkpoint*")) and list(published.rglob("genealogy.csv.xz"))
     assert not list(published.rglob("genealogy.csv"))
     runs = {line.split(",")[0] for line in (published / "transfer" / "transfer.csv").read_text().splitlines()[1:]}
     assert runs == {"coopt-modular", "coopt-global", "fixed-worm-modular", "fixed-worm-global"}  # no machine paths
@@ -138,8 +138,8 @@ def test_an_unfinished_study_carried_to_a_fresh_machine_finishes_to_the_same_rep
     published = tmp_path / "published"
     result = CliRunner().invoke(app, ["publish", str(study), "--out", str(published)])
     assert result.exit_code == 0, result.output
-    assert (published / "coopt-global" / "genealogy.csv.gz").read_bytes() == (
-        carry / "coopt-global" / "genealogy.csv.gz").read_bytes()
+    assert (published / "coopt-global" / "genealogy.csv.xz").read_bytes() == (
+        carry / "coopt-global" / "genealogy.csv.xz").read_bytes()
 
 
 def test_a_study_whose_generations_grew_carries_its_runs_on_and_redoes_a_stale_transfer(tiny_study, tmp_path):

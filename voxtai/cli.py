@@ -673,7 +673,7 @@ def publish(
     generation: Optional[List[int]] = typer.Option(None, "--generation", help="with --unfinished: also keep "
                                                    "the champions of these generations (the transfer's)"),
 ):
-    """A finished study's data-only copy (logs, genealogy.csv.gz, champions, figures, report) that
+    """A finished study's data-only copy (logs, genealogy.csv.xz, champions, figures, report) that
     voxtai plot reads back; no checkpoints."""
     from voxtai.publish import publish as publish_study, size_mb
 

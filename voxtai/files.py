@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import gzip
 import io
+import lzma
 import os
 from pathlib import Path
 
@@ -57,3 +59,26 @@ def check_output_dir(path: Path, flag: str = "--out") -> Path:
                                   f"choose another {flag}")
             break
     return path
+
+
+# A published log is packed with xz (a 1000-generation genealogy: about 6 MB, against 11 MB as gzip);
+# gzip-packed logs, the form published before, are still read.
+PACKED_SUFFIXES = {".xz": lzma, ".gz": gzip}
+
+
+def pack_log(data: bytes) -> bytes:
+    return lzma.compress(data, preset=9)
+
+
+def packed_log(plain: Path) -> Path:
+    """The packed form of log `plain` that exists (xz first), else its xz name."""
+    found = [plain.with_name(plain.name + s) for s in PACKED_SUFFIXES if plain.with_name(plain.name + s).exists()]
+    return found[0] if found else plain.with_name(plain.name + ".xz")
+
+
+def unpack_log(path: Path) -> bytes:
+    """A packed log's bytes; one line naming the file if it is not a readable one."""
+    try:
+        return PACKED_SUFFIXES[path.suffix].decompress(path.read_bytes())
+    except (OSError, EOFError, gzip.BadGzipFile, lzma.LZMAError) as exc:
+        raise VoxtaiError(f"{path}: not a readable {path.suffix[1:]} log ({exc})") from None

@@ -1,7 +1,7 @@
 """A finished study as a small, data-only copy that `voxtai plot` reads back: what a repository or a
 paper's supplement keeps of it.
 
-Kept per run: config.toml, fitness.csv, genealogy.csv compressed (genealogy.csv.gz, for Fig. 10)
+Kept per run: config.toml, fitness.csv, genealogy.csv packed (genealogy.csv.xz, for Fig. 10)
 and the final champions' genomes (genomes/rep*_gen<last>.npz, for Fig. 4 and re-evaluation);
 of the study: transfer/transfer.csv, figures/, report.md/.csv and claims.md/.csv. Never
 checkpoints, logs of unfinished runs, or intermediate genomes.
@@ -10,12 +10,11 @@ checkpoints, logs of unfinished runs, or intermediate genomes.
 from __future__ import annotations
 
 import csv
-import gzip
 import io
 from pathlib import Path
 
 from voxtai.errors import VoxtaiError
-from voxtai.files import atomic_write, check_output_dir
+from voxtai.files import atomic_write, check_output_dir, pack_log, packed_log
 from voxtai.experiments.transfer import saved_generations
 
 STUDY_FILES = ("report.md", "report.csv", "claims.md", "claims.csv", "transfer/transfer.csv")
@@ -60,10 +59,12 @@ def publish(study: Path, out: Path, unfinished: bool = False, generations: tuple
         for name in ("config.toml", "fitness.csv") + (("FINISHED",) if unfinished and finished else ()):
             copy(run / name, rel / name)
         if (run / "genealogy.csv").exists():
-            atomic_write(out / rel / "genealogy.csv.gz", gzip.compress((run / "genealogy.csv").read_bytes(), mtime=0))
-            written.append(out / rel / "genealogy.csv.gz")
+            packed = out / rel / "genealogy.csv.xz"
+            atomic_write(packed, pack_log((run / "genealogy.csv").read_bytes()))
+            written.append(packed)
         else:  # a study continued from a carried copy
-            copy(run / "genealogy.csv.gz", rel / "genealogy.csv.gz")
+            carried = packed_log(run / "genealogy.csv")
+            copy(carried, rel / carried.name)
         saved = saved_generations(run)
         for g in sorted({saved[-1]} | (set(generations) & set(saved) if unfinished else set())):
             for genome in sorted((run / "genomes").glob(f"rep*_gen{g:05d}.npz")):

@@ -4,7 +4,7 @@ the paper's figures need them."""
 from __future__ import annotations
 
 import csv
-import gzip
+import lzma
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -12,6 +12,7 @@ import numpy as np
 
 from voxtai.evolve.config import RunConfig, load_config
 from voxtai.errors import VoxtaiError
+from voxtai.files import PACKED_SUFFIXES, packed_log
 
 
 @dataclass
@@ -53,7 +54,8 @@ class RunData:
 def _csv_rows(path: Path, required, what: str):
     """Rows of a CSV file (plain or .gz) as dicts, the header checked; one-line errors for bad files."""
     try:
-        f = gzip.open(path, "rt", newline="") if path.suffix == ".gz" else open(path, newline="")
+        packer = PACKED_SUFFIXES.get(path.suffix)
+        f = packer.open(path, "rt", newline="") if packer else open(path, newline="")
         with f:
             reader = csv.DictReader(f)
             missing = [c for c in required if c not in (reader.fieldnames or [])]
@@ -64,7 +66,7 @@ def _csv_rows(path: Path, required, what: str):
                     raise VoxtaiError(f"{path}: line {line} has {'more' if None in row else 'fewer'} fields "
                                       f"than the header (a cut or damaged file)")
                 yield line, row
-    except (OSError, EOFError, UnicodeDecodeError, csv.Error) as exc:
+    except (OSError, EOFError, UnicodeDecodeError, csv.Error, lzma.LZMAError) as exc:
         raise VoxtaiError(f"{path}: cannot read the {what} ({type(exc).__name__}: {exc})") from None
 
 
@@ -103,7 +105,7 @@ def load_run(path: Path) -> RunData:
         best[index[rep], g] = b
     complete = ~np.isnan(best).any(axis=0)  # a running study: keep the generations every rep has
     best = best[:, : int(np.argmin(complete)) if not complete.all() else gens]
-    logs = [p for p in (path / "genealogy.csv", path / "genealogy.csv.gz") if p.exists()]
+    logs = [p for p in (path / "genealogy.csv", packed_log(path / "genealogy.csv")) if p.exists()]
     return RunData(path, config, best, load_genealogy(logs[0]) if logs else None)
 
 

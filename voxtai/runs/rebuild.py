@@ -1,5 +1,5 @@
 """A run's state rebuilt from its logs, for a run directory that has no checkpoint (a published
-copy: config.toml, fitness.csv, genealogy.csv.gz and the last genomes).
+copy: config.toml, fitness.csv, genealogy.csv.xz or .gz and the last genomes).
 
 The evolution is replayed with every individual's logged fitness in place of its episode: each
 draw (bodies, controllers, newcomers, selection) comes from the repetition's own generators in
@@ -13,7 +13,6 @@ configuration are refused instead of continued.
 from __future__ import annotations
 
 import csv
-import gzip
 import io
 from typing import TYPE_CHECKING
 
@@ -21,12 +20,11 @@ import numpy as np
 
 from voxtai.errors import VoxtaiError
 from voxtai.evolve.evolution import Member, Repetition
-from voxtai.files import atomic_write
+from voxtai.files import atomic_write, packed_log, unpack_log
 
 if TYPE_CHECKING:
     from voxtai.runs.runner import Run
 
-COMPRESSED = "genealogy.csv.gz"  # the published form of genealogy.csv
 
 
 def _lines(data: bytes) -> list[bytes]:
@@ -53,14 +51,12 @@ def rebuild(run: "Run") -> tuple[int, list[Repetition]]:
     from voxtai.runs.runner import FITNESS_HEADER, GENEALOGY_HEADER, fitness_rows, genealogy_rows, genome_name
 
     out, cfg = run.out, run.config
-    plain, packed = out / "genealogy.csv", out / COMPRESSED
+    plain = out / "genealogy.csv"
+    packed = packed_log(plain)  # the published form
     fitness_path = out / "fitness.csv"
     if not fitness_path.exists() or not (plain.exists() or packed.exists()):
         return -1, []
-    try:
-        genealogy = _lines(plain.read_bytes() if plain.exists() else gzip.decompress(packed.read_bytes()))
-    except (OSError, EOFError, gzip.BadGzipFile) as exc:
-        raise VoxtaiError(f"{packed}: not a readable gzip log ({exc})") from None
+    genealogy = _lines(plain.read_bytes() if plain.exists() else unpack_log(packed))
     fitness = _lines(fitness_path.read_bytes())
     for log, header, path in ((genealogy, GENEALOGY_HEADER, plain if plain.exists() else packed),
                               (fitness, FITNESS_HEADER, fitness_path)):

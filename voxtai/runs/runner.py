@@ -21,7 +21,7 @@ run. Resume checks the logs against the checkpoint: rows written after it are dr
 missing, shorter or different from what the checkpoint recorded is refused, never padded. A run
 carried to more generations (`extend`) ends with the logs, genomes and final populations of a run
 that asked for them from the start. A run without a checkpoint (a published copy: config.toml,
-fitness.csv, genealogy.csv.gz) is rebuilt from its logs (rebuild.py) before it continues.
+fitness.csv, genealogy.csv.xz) is rebuilt from its logs (rebuild.py) before it continues.
 """
 
 from __future__ import annotations
