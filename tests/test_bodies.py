@@ -35,7 +35,7 @@ def short_replays():
 
 def test_every_body_and_observation_within_1e6_before_chaos(short_replays):
     group, trajectories = short_replays
-    assert len({c.task for c in group}) == 10
+    assert len({c.task for c in group}) == 14
     for case, ours in zip(group, trajectories):
         p = parity(case, ours)
         assert p.horizon >= 40, case.name
@@ -121,3 +121,26 @@ def test_world_inputs_of_a_package_task():
     package = sim.gather_points(sim.pos, sim.body_points("package"))[0].mean(dim=0)
     robot = sim.pos[0, : sim.meshes[0].n_points].mean(dim=0)
     assert torch.allclose(world[0, :2], package - robot)
+
+
+def test_a_large_world_keeps_each_entry_to_itself():
+    """Climber-v1's pipe (300 points) puts the entries' working state in global scratch rows
+    (kernels.advance's `spilled`): a robot steps the same bits alone as beside other robots, and
+    the pipe, pinned by fixed voxels, keeps its fixed corners where they were built."""
+    biped, worm = np.array([[3, 3, 3], [3, 0, 3]]), np.array([[4, 4, 4, 4]])
+    together = BatchSim([worm, biped, worm], task="Climber-v1")
+    alone = BatchSim([biped], task="Climber-v1")
+    assert together.spilled and alone.spilled
+    rng = np.random.default_rng(1)
+    for _ in range(4):
+        a = rng.uniform(0.6, 1.6, 5)  # the biped's 5 actuators; the worm's 4
+        together.step([a[:4], a, a[:4]])
+        alone.step([a])
+    pipe = together.gather_points(together.pos, together.body_points("pipe"))[1]
+    assert torch.equal(pipe, alone.gather_points(alone.pos, alone.body_points("pipe"))[0])
+    assert torch.equal(together.pos[1, :12], alone.pos[0, :12])
+    scene = together.scenes[1]
+    lo = scene.point_ranges[scene.names.index("pipe")][0]
+    fixed = np.unique(scene.mesh.voxel_points[scene.mesh.voxel_material == 5])
+    assert torch.equal(together.pos[1, fixed], together.topology.rest_pos[1, fixed])
+    assert lo == 12 and not torch.equal(together.pos[1, :12], together.topology.rest_pos[1, :12])

@@ -64,7 +64,7 @@ def test_gymnasium_checker_passes_on_every_task_with_other_bodies_or_draws():
     from voxtai.sim.worlds import load_world
 
     tasks = [t for t in TASKS if load_world(t).bodies or t == "BidirectionalWalker-v0"]
-    assert len(tasks) == 10
+    assert len(tasks) == 14
     for task in tasks:
         env = gym.make(f"voxtai/{task}", body="biped")
         assert env.spec.max_episode_steps == load_world(task).max_episode_steps

@@ -23,7 +23,7 @@ from voxtai.errors import VoxtaiError
 from voxtai.files import check_output_dir
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="Batched EvoGym simulation (Walker-v0 and 27 other tasks, packages and beams included) for co-optimising "
+                  help="Batched EvoGym simulation (all 32 EvoGym tasks: Walker-v0, fixed terrain, packages, beams, soft bridges, loose blocks) for co-optimising "
                        "soft-robot bodies and controllers. Start with `voxtai study --config configs/smoke.toml`.")
 console = Console()
 _debug = False  # --debug: let unexpected exceptions through with their traceback

@@ -5,7 +5,8 @@ robot with the world's other bodies where the task has them (scene.py).
 One Taichi thread advances one batch entry (a robot, and the bodies of its world) through all its
 env steps. The entry's point state and topology are loaded once per call into thread-local arrays
 (registers/stack, sized by the batch's largest entry), so the 30 substeps per step touch no global
-memory. Arithmetic runs in EvoGym's
+memory; a world of hundreds of points (a soft bridge, a pipe, loose blocks) keeps them in global
+scratch rows instead (`spilled`, EntryView), with the same arithmetic. Arithmetic runs in EvoGym's
 order (springs in edge order, constraints Jacobi then Gauss-Seidel, contacts in voxel-index
 order), so a robot's trajectory does not depend on what else is in the batch.
 
@@ -26,9 +27,11 @@ say what is real):
           [com_x, com_x at reset, last reward, reward sum]; (B, NA) actions
   terrain (NT, 12) corners and box, (NT, 4) i32 side flags, (2, rows + 1, cols + 1) i32 cells:
           each cell's surface voxel and the grid's summed-area counts (worlds.TerrainArrays)
+  scratch reals, ints, box: the spilled entries' working arrays (see advance)
 """
 
 import taichi as ti
+from taichi.lang import impl
 
 from voxtai.sim import fmath
 from voxtai.sim.batch import VOX_BODY, VOX_EDGES, VOX_FLAGS, VOX_INFO, VOX_POINTS
@@ -69,6 +72,7 @@ assert SUBSTEPS % SPIRV_SUBSTEPS == 0
 # thread pool (threads.py).
 ROBOT_STEP_CPU_S = {"f32": 20e-6, "f64": 45e-6}
 FAR_PAIR = 256  # see surface_pairs()
+CHUNK = 8  # consecutive surface voxels per box of a scene's broad phase (see contacts())
 CELL_SLACK = 1e-6  # cells; see contacts()
 LIMIT_MARGIN = 1e-5  # relative, on squared lengths; see edge_limits()
 
@@ -299,9 +303,9 @@ def surface_pairs(pair_bits: tmpl, surface: tmpl, n_surf, VP: tmpl, VRC: tmpl):
 
 
 @ti.func
-def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move, n, VP: tmpl, VF: tmpl,
-             VRC: tmpl, VB: tmpl, pair_bits: tmpl, walker: tmpl, scene: tmpl, ter_geom: tmpl, ter_flags: tmpl,
-             ter_cells: tmpl):
+def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move, n, nv, VP: tmpl, VF: tmpl,
+             VRC: tmpl, VB: tmpl, pair_bits: tmpl, cand: tmpl, walker: tmpl, scene: tmpl, ter_geom: tmpl,
+             ter_flags: tmpl, ter_cells: tmpl):
     """Contact forces C from P and vel_true U; returns the instability count (spec §3.6, §4).
 
     As in EvoGym, a touching pair of robot surface voxels contributes R(X->Y) and R(Y->X) twice
@@ -321,7 +325,11 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
     pair_bits is not used); a pair of two bodies once each way, as a body and the terrain; only the
     robot's own pairs count for the instability check. The first `n_move` surface voxels have a
     corner that can move; the others are pinned by fixed voxels (all four corners fixed), and a
-    pair of two pinned voxels moves nothing, so X runs over the first n_move only.
+    pair of two pinned voxels moves nothing, so X runs over the first n_move only. A scene's broad
+    phase: the surface list is cut into chunks of CHUNK consecutive voxels (a body's voxels are
+    stored row by row, so a chunk is a compact strip), each chunk's box is kept in `box` rows nv
+    ..., and a chunk whose box misses X's is skipped whole; the pairs found are visited in the same
+    order as without it, so the forces are the same bits.
     """
     for j in range(2 * n):
         C[j] = 0.0
@@ -334,6 +342,14 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
             lo = ti.min(lo, p)
             hi = ti.max(hi, p)
         box[ix, 0], box[ix, 1], box[ix, 2], box[ix, 3] = lo[0], lo[1], hi[0], hi[1]
+    if ti.static(scene):  # each chunk's box, in the rows after the entry's voxels
+        for c in range((n_surf + CHUNK - 1) // CHUNK):
+            lo = ti.Vector([1e30, 1e30])
+            hi = ti.Vector([-1e30, -1e30])
+            for iy in range(c * CHUNK, ti.min(c * CHUNK + CHUNK, n_surf)):
+                lo = ti.min(lo, ti.Vector([box[iy, 0], box[iy, 1]]))
+                hi = ti.max(hi, ti.Vector([box[iy, 2], box[iy, 3]]))
+            box[nv + c, 0], box[nv + c, 1], box[nv + c, 2], box[nv + c, 3] = lo[0], lo[1], hi[0], hi[1]
     overlaps = 0
     k = 0  # pair index, in the loops' order
     for ix in range(n_move):
@@ -377,7 +393,31 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
                 if found == 0:
                     n_terrain = 0
         # Robot pairs once (X < Y), then terrain; one loop keeps one inlined copy of penetrate().
-        for iy in range(ix + 1, n_surf + n_terrain):
+        # In a scene the pairs are the candidates Y > X whose boxes meet X's, found chunk by chunk
+        # (`cand`, in index order, so forces add up in the same order as over all Y).
+        first_it = ix + 1
+        end_it = n_surf + n_terrain
+        n_cand = 0
+        if ti.static(scene):
+            iy = ix + 1
+            while iy < n_surf:
+                c = iy // CHUNK
+                if iy % CHUNK == 0 and not (box[nv + c, 0] <= x_hi[0] and x_lo[0] <= box[nv + c, 2]
+                                            and box[nv + c, 1] <= x_hi[1] and x_lo[1] <= box[nv + c, 3]):
+                    iy += CHUNK
+                else:
+                    if box[iy, 0] <= x_hi[0] and x_lo[0] <= box[iy, 2] and box[iy, 1] <= x_hi[1] and x_lo[1] <= box[iy, 3]:
+                        cand[n_cand] = iy
+                        n_cand += 1
+                    iy += 1
+            first_it = 0
+            end_it = n_cand + n_terrain
+        for it in range(first_it, end_it):
+            iy = it
+            if ti.static(scene):
+                iy = n_surf + it - n_cand
+                if it < n_cand:
+                    iy = cand[it]
             touching = False
             times = 1
             shared_x = 0
@@ -550,12 +590,121 @@ def com_x(P: tmpl, n):
     return total / n
 
 
+class EntryView:
+    """Entry b's part of a global batch array, subscripted the way advance_entry() subscripts its
+    thread-local arrays. A compile-time object: each subscript becomes the global access
+    `array[*lead, *index (its last shifted by shift), *tail]`, so the same physics functions run on
+    registers or on global memory."""
+
+    def __init__(self, array, lead: tuple, tail: tuple = (), shift: int = 0):
+        self.array, self.lead, self.tail, self.shift = array, lead, tail, shift
+
+    def __getitem__(self, index):
+        index = index if isinstance(index, tuple) else (index,)
+        if self.shift:
+            index = index[:-1] + (index[-1] + self.shift,)
+        return impl.subscript(None, self.array, *self.lead, *index, *self.tail)
+
+
+# Rows of advance()'s global scratch arrays (spilled entries): reals of 2 NP or NE entries, ints.
+SPILL_REALS = ("LO2", "HI2", "P", "V", "U", "Q", "P0", "V0", "SP", "SV", "AP", "AV", "F", "C", "goal", "rest",
+               "EX", "EY")
+SPILL_INTS = ("rigid", "surface", "hits", "FX", "pair_bits", "cand")
+
+
+def spilled_arrays(b, edges, voxels, edge_params, reals, ints, box):
+    """advance_entry()'s arrays for entry b in global memory: the topology read where it lies, the
+    working state in the scratch rows (SPILL_REALS, SPILL_INTS; box (B, NV, 4))."""
+    scratch = {name: EntryView(reals, (b, r)) for r, name in enumerate(SPILL_REALS)}
+    scratch.update({name: EntryView(ints, (b, r)) for r, name in enumerate(SPILL_INTS)})
+    topology = (EntryView(edges, (b,), (0,)), EntryView(edges, (b,), (1,)), EntryView(edge_params, (b,), (0,)),
+                EntryView(edge_params, (b,), (1,)), EntryView(voxels, (b,), shift=VOX_POINTS),
+                EntryView(voxels, (b,), shift=VOX_FLAGS), EntryView(voxels, (b,), shift=VOX_INFO),
+                EntryView(voxels, (b,), (VOX_BODY,)))
+    return topology + tuple(scratch[name] for name in LOCAL_ORDER) + (EntryView(box, (b,)),)
+
+
+# advance_entry()'s working arrays after the topology (EA, EB, EK, EL0, VP, VF, VRC, VB).
+LOCAL_ORDER = ("rigid", "surface", "LO2", "HI2", "hits", "FX", "pair_bits", "cand", "P", "V", "U", "Q", "P0", "V0", "SP",
+               "SV", "AP", "AV", "F", "C", "goal", "rest", "EX", "EY")
+
+
 @ti.kernel
 def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.template(), serial: ti.template(),
             max_points: ti.template(), max_edges: ti.template(), max_voxels: ti.template(), walker: ti.template(),
-            scene: ti.template(), actions: arr, state: arr, status: arr, metrics: arr, counts: arr, edges: arr,
-            edge_params: arr, voxels: arr, ter_geom: arr, ter_flags: arr, ter_cells: arr):
-    """Advance every unfinished robot by up to n_steps env steps with its held `actions`.
+            scene: ti.template(), spilled: ti.template(), actions: arr, state: arr, status: arr, metrics: arr,
+            counts: arr, edges: arr, edge_params: arr, voxels: arr, ter_geom: arr, ter_flags: arr, ter_cells: arr,
+            reals: arr, ints: arr, box: arr):
+    """Advance every unfinished robot by up to n_steps env steps with its held `actions`
+    (advance_entry); `spilled` keeps each entry's working state in the global scratch arrays
+    `reals` (B, 18, max(2 NP, NE)), `ints` (B, 6, max(4 NV, 2 NP, NE)) and `box` (B, NV + NV / 8 + 1, 4) instead
+    of thread-local arrays sized max_points, max_edges, max_voxels: a world of hundreds of points
+    (a soft bridge, a pipe, a field of loose blocks) would not fit a thread's registers and stack,
+    and Taichi compiles local arrays of that size for many minutes. Elsewhere the scratch arrays
+    are not read (one element each will do)."""
+    # Taichi's CPU backend hands each thread at least 512 consecutive iterations, which would put
+    # a batch of up to 512 robots on one core. With spread = CPU_SPREAD robot b owns iterations
+    # b * spread ... and the others are skipped (a few ns each, against ~1e5 cycles per
+    # robot-step), so every core gets robots. On CUDA spread = 1: one thread per robot. A small
+    # batch runs `serial` on the calling thread (threads.py), with spread = 1.
+    ti.loop_config(serialize=serial)
+    for task in range(status.shape[0] * spread):
+        b = task // spread
+        if task % spread == 0 and status[b, DONE] == 0:
+            if ti.static(spilled):
+                advance_entry(b, n_steps, first, substeps, walker, scene, True, actions, state, status, metrics,
+                              counts, edges, edge_params, voxels, ter_geom, ter_flags, ter_cells,
+                              *ti.static(spilled_arrays(b, edges, voxels, edge_params, reals, ints, box)))
+            else:
+                # The entry's topology, copied once per call so the substep loops index local arrays.
+                EA = ti.Vector.zero(ti.i32, max_edges)
+                EB = ti.Vector.zero(ti.i32, max_edges)
+                EK = ti.Vector.zero(float, max_edges)
+                EL0 = ti.Vector.zero(float, max_edges)
+                VP = ti.Matrix.zero(ti.i32, max_voxels, 4)
+                VF = ti.Matrix.zero(ti.i32, max_voxels, 4)
+                VRC = ti.Matrix.zero(ti.i32, max_voxels, 2)
+                VB = ti.Vector.zero(ti.i32, max_voxels)  # each voxel's body (scene only)
+                rigid = ti.Vector.zero(ti.i32, 4 * max_voxels)  # rigid voxels' sides, in projection order
+                surface = ti.Vector.zero(ti.i32, max_voxels)  # indices of the surface voxels
+                LO2 = ti.Vector.zero(float, max_edges)  # squared-length bounds, see edge_limits
+                HI2 = ti.Vector.zero(float, max_edges)
+                hits = ti.Vector.zero(ti.i32, max_edges)
+                FX = ti.Vector.zero(ti.i32, 2 * max_points)  # 1 at both coordinates of a fixed point (scene only)
+                pair_bits = ti.Vector.zero(ti.i32, 1 if ti.static(scene) else max_voxels * (max_voxels - 1) // 2)
+                cand = ti.Vector.zero(ti.i32, max_voxels if ti.static(scene) else 1)  # see contacts()
+                P = ti.Vector.zero(float, 2 * max_points)
+                V = ti.Vector.zero(float, 2 * max_points)
+                U = ti.Vector.zero(float, 2 * max_points)
+                Q = ti.Vector.zero(float, 2 * max_points)
+                P0 = ti.Vector.zero(float, 2 * max_points)
+                V0 = ti.Vector.zero(float, 2 * max_points)
+                SP = ti.Vector.zero(float, 2 * max_points)
+                SV = ti.Vector.zero(float, 2 * max_points)
+                AP = ti.Vector.zero(float, 2 * max_points)
+                AV = ti.Vector.zero(float, 2 * max_points)
+                F = ti.Vector.zero(float, 2 * max_points)
+                C = ti.Vector.zero(float, 2 * max_points)
+                goal = ti.Vector.zero(float, max_edges)
+                rest = ti.Vector.zero(float, max_edges)
+                EX = ti.Vector.zero(float, max_edges)  # per-edge spring force or limit correction
+                EY = ti.Vector.zero(float, max_edges)
+                box_local = ti.Matrix.zero(float, max_voxels + (max_voxels // CHUNK + 1 if ti.static(scene) else 0), 4)
+                advance_entry(b, n_steps, first, substeps, walker, scene, False, actions, state, status, metrics,
+                              counts, edges, edge_params, voxels, ter_geom, ter_flags, ter_cells,
+                              EA, EB, EK, EL0, VP, VF, VRC, VB, rigid, surface, LO2, HI2, hits, FX, pair_bits, cand,
+                              P, V, U, Q, P0, V0, SP, SV, AP, AV, F, C, goal, rest, EX, EY, box_local)
+
+
+@ti.func
+def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, spilled: tmpl, actions: tmpl,
+                  state: tmpl, status: tmpl, metrics: tmpl, counts: tmpl, edges: tmpl, edge_params: tmpl,
+                  voxels: tmpl, ter_geom: tmpl, ter_flags: tmpl, ter_cells: tmpl, EA: tmpl, EB: tmpl, EK: tmpl,
+                  EL0: tmpl, VP: tmpl, VF: tmpl, VRC: tmpl, VB: tmpl, rigid: tmpl, surface: tmpl, LO2: tmpl,
+                  HI2: tmpl, hits: tmpl, FX: tmpl, pair_bits: tmpl, cand: tmpl, P: tmpl, V: tmpl, U: tmpl, Q: tmpl, P0: tmpl,
+                  V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl, AV: tmpl, F: tmpl, C: tmpl, goal: tmpl, rest: tmpl,
+                  EX: tmpl, EY: tmpl, box: tmpl):
+    """Entry b's n_steps env steps (advance()), on its arrays, thread-local or `spilled` views.
 
     With `walker` set the terrain is Walker-v0's ground and the kernel ends an episode at its goal;
     otherwise the terrain is the task's (`ter_*`, see contacts) and only instability ends one here
@@ -569,175 +718,139 @@ def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.
     COM taken from metrics (the previous step's COM, or the reset's, summed in the same order). A
     robot that turns unstable is ended at once with EvoGym's penalty, and the caller puts back the
     state it had at the start of the step (BatchSim.step)."""
-    # Taichi's CPU backend hands each thread at least 512 consecutive iterations, which would put
-    # a batch of up to 512 robots on one core. With spread = CPU_SPREAD robot b owns iterations
-    # b * spread ... and the others are skipped (a few ns each, against ~1e5 cycles per
-    # robot-step), so every core gets robots. On CUDA spread = 1: one thread per robot. A small
-    # batch runs `serial` on the calling thread (threads.py), with spread = 1.
-    ti.loop_config(serialize=serial)
-    for task in range(status.shape[0] * spread):
-        b = task // spread
-        if task % spread == 0 and status[b, DONE] == 0:
-            n, ne, nv, n_robot = counts[b, 0], counts[b, 1], counts[b, 2], counts[b, 4]
-            # The robot's topology, copied once per call so the substep loops index local arrays.
-            EA = ti.Vector.zero(ti.i32, max_edges)
-            EB = ti.Vector.zero(ti.i32, max_edges)
-            EK = ti.Vector.zero(float, max_edges)
-            EL0 = ti.Vector.zero(float, max_edges)
-            VP = ti.Matrix.zero(ti.i32, max_voxels, 4)
-            VF = ti.Matrix.zero(ti.i32, max_voxels, 4)
-            VRC = ti.Matrix.zero(ti.i32, max_voxels, 2)
-            rigid = ti.Vector.zero(ti.i32, 4 * max_voxels)  # rigid voxels' sides, in projection order
-            surface = ti.Vector.zero(ti.i32, max_voxels)  # indices of the surface voxels
-            LO2 = ti.Vector.zero(float, max_edges)  # squared-length bounds, see edge_limits
-            HI2 = ti.Vector.zero(float, max_edges)
-            hits = ti.Vector.zero(ti.i32, max_edges)
-            VB = ti.Vector.zero(ti.i32, max_voxels)  # each voxel's body (scene only)
-            FX = ti.Vector.zero(ti.i32, 2 * max_points)  # 1 at both coordinates of a fixed point (scene only)
-            if ti.static(scene):
-                for v in range(nv):
-                    VB[v] = voxels[b, v, VOX_BODY]
-                    if voxels[b, v, VOX_INFO + 2] == FIXED:
-                        for j in ti.static(range(4)):
-                            i = voxels[b, v, VOX_POINTS + j]
-                            FX[2 * i] = 1
-                            FX[2 * i + 1] = 1
-            for e in range(ne):
-                EA[e], EB[e] = edges[b, e, 0], edges[b, e, 1]
-                EK[e], EL0[e] = edge_params[b, e, 0], edge_params[b, e, 1]
-                LO2[e] = EL0[e] * EL0[e] * (0.75 * 0.75 * (1.0 + LIMIT_MARGIN))
-                HI2[e] = EL0[e] * EL0[e] * (1.25 * 1.25 * (1.0 - LIMIT_MARGIN))
-            n_surf = 0
-            n_rigid = 0
-            for v in range(nv):
+    n, ne, nv, n_robot = counts[b, 0], counts[b, 1], counts[b, 2], counts[b, 4]
+    if ti.static(spilled):  # scratch rows hold the last call's values
+        for j in range(2 * n):
+            FX[j] = 0
+    if ti.static(scene):
+        for v in range(nv):
+            if ti.static(not spilled):
+                VB[v] = voxels[b, v, VOX_BODY]
+            if voxels[b, v, VOX_INFO + 2] == FIXED:
                 for j in ti.static(range(4)):
-                    VP[v, j] = voxels[b, v, VOX_POINTS + j]
-                    VF[v, j] = voxels[b, v, VOX_FLAGS + j]
-                VRC[v, 0], VRC[v, 1] = voxels[b, v, VOX_INFO], voxels[b, v, VOX_INFO + 1]
-                if (VF[v, 0] | VF[v, 1] | VF[v, 2] | VF[v, 3]) & 1 and not pinned(v, VP, FX):
-                    surface[n_surf] = v
-                    n_surf += 1
-                if voxels[b, v, VOX_INFO + 2] == RIGID:
-                    for s in ti.static(range(4)):
-                        rigid[n_rigid] = voxels[b, v, VOX_EDGES + s]
-                        n_rigid += 1
-            n_move = n_surf  # surface voxels that can move, then the pinned ones
-            n_robot_surf = n_surf  # the robot's surface voxels: the instability check's threshold
-            if ti.static(scene):
-                for v in range(nv):
-                    if (VF[v, 0] | VF[v, 1] | VF[v, 2] | VF[v, 3]) & 1 and pinned(v, VP, FX):
-                        surface[n_surf] = v
-                        n_surf += 1
-                n_robot_surf = 0
-                for ix in range(n_move):
-                    n_robot_surf += ti.select(VB[surface[ix]] == 0, 1, 0)
-            pair_bits = ti.Vector.zero(ti.i32, 1 if ti.static(scene) else max_voxels * (max_voxels - 1) // 2)
-            if ti.static(not scene):
-                surface_pairs(pair_bits, surface, n_surf, VP, VRC)
-            P = ti.Vector.zero(float, 2 * max_points)
-            V = ti.Vector.zero(float, 2 * max_points)
-            U = ti.Vector.zero(float, 2 * max_points)
-            Q = ti.Vector.zero(float, 2 * max_points)
-            P0 = ti.Vector.zero(float, 2 * max_points)
-            V0 = ti.Vector.zero(float, 2 * max_points)
-            SP = ti.Vector.zero(float, 2 * max_points)
-            SV = ti.Vector.zero(float, 2 * max_points)
-            AP = ti.Vector.zero(float, 2 * max_points)
-            AV = ti.Vector.zero(float, 2 * max_points)
-            F = ti.Vector.zero(float, 2 * max_points)
-            C = ti.Vector.zero(float, 2 * max_points)
-            goal = ti.Vector.zero(float, max_edges)
-            rest = ti.Vector.zero(float, max_edges)
-            EX = ti.Vector.zero(float, max_edges)  # per-edge spring force or limit correction
-            EY = ti.Vector.zero(float, max_edges)
-            box = ti.Matrix.zero(float, max_voxels, 4)
-            for i in range(n):
-                for k in ti.static(range(2)):
-                    P[2 * i + k] = state[POS, b, i, k]
-                    V[2 * i + k] = state[VEL, b, i, k]
-                    U[2 * i + k] = state[VEL_TRUE, b, i, k]
-                    Q[2 * i + k] = state[POS_LAST, b, i, k]
-            for e in range(ne):  # actuator goals (spec §3.3)
-                a0 = edges[b, e, 2]
-                g = EL0[e]
-                if a0 >= 0:
-                    total = 0.0 + ti.min(ti.max(actions[b, a0], ACTION_MIN), ACTION_MAX)
-                    count = 1
-                    a1 = edges[b, e, 3]
-                    if a1 >= 0:
-                        total += ti.min(ti.max(actions[b, a1], ACTION_MIN), ACTION_MAX)
-                        count = 2
-                    g = total * (EL0[e] / count)
-                goal[e] = g
-            for _ in range(n_steps):
-                if status[b, DONE] == 0:
-                    before = com_x(P, n_robot)
-                    unstable = False
-                    for _s in range(substeps):
-                        if not unstable:
-                            overlaps = contacts(P, U, C, box, surface, n_surf, n_move, n, VP, VF, VRC, VB,
-                                                pair_bits, walker, scene, ter_geom, ter_flags, ter_cells)
-                            for j in range(2 * n):
-                                P0[j] = P[j]
-                                V0[j] = V[j]
-                                SP[j] = P[j]
-                                SV[j] = V[j]
-                            for stage in range(4):  # RK4; a runtime loop keeps one copy of the forces
-                                stage_forces(SP, SV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, stage == 0)
-                                half = 0.5
-                                if stage == 2:
-                                    half = 1.0
-                                weight = 2.0
-                                if stage == 0 or stage == 3:
-                                    weight = 1.0
-                                for j in range(2 * n):
-                                    kp = SV[j] * DT
-                                    kv = F[j] / 1.0 * DT
-                                    # Stage 0 starts the sums (0 + 1 * k would turn -0.0 into 0.0).
-                                    AP[j] = ti.select(stage == 0, kp, AP[j] + weight * kp)
-                                    AV[j] = ti.select(stage == 0, kv, AV[j] + weight * kv)
-                                    SP[j] = P0[j] + kp * half
-                                    SV[j] = V0[j] + kv * half
-                            for j in range(2 * n):
-                                if ti.static(scene):  # EvoGym zeroes the update of fixed points
-                                    P[j] = P0[j] + ti.select(FX[j] == 1, 0.0, AP[j] / 6.0)
-                                    V[j] = V0[j] + ti.select(FX[j] == 1, 0.0, AV[j] / 6.0)
-                                else:
-                                    P[j] = P0[j] + AP[j] / 6.0
-                                    V[j] = V0[j] + AV[j] / 6.0
-                            edge_limits(P, EX, EY, hits, ne, EA, EB, EL0, LO2, HI2, rigid, n_rigid, scene, FX)
-                            for j in range(2 * n):
-                                U[j] = (P[j] - Q[j]) / DT
-                                Q[j] = P[j]
-                            unstable = overlaps > n_robot_surf
-                    if ti.static(substeps != SUBSTEPS):
-                        before = metrics[b, COM_X]
-                    ends_step = first + substeps == SUBSTEPS
-                    reward = 0.0
-                    if unstable:  # EvoGym keeps the last snapshot and ends the episode with -3
-                        reward -= UNSTABLE_PENALTY
-                        status[b, DONE] = 1
-                        status[b, UNSTABLE] = 1
-                    else:
-                        for i in range(n):
-                            for k in ti.static(range(2)):
-                                state[POS, b, i, k] = P[2 * i + k]
-                                state[VEL, b, i, k] = V[2 * i + k]
-                                state[VEL_TRUE, b, i, k] = U[2 * i + k]
-                                state[POS_LAST, b, i, k] = Q[2 * i + k]
-                        if ends_step:
-                            status[b, STEPS] += 1
-                            after = com_x(P, n_robot)
-                            reward = after - before
-                            metrics[b, COM_X] = after
-                            if ti.static(walker):
-                                if after > GOAL_X:
-                                    reward += GOAL_BONUS
-                                    status[b, DONE] = 1
-                                    status[b, GOAL] = 1
-                    if unstable or ends_step:
-                        metrics[b, LAST_REWARD] = reward
-                        metrics[b, REWARD_SUM] += reward
+                    i = voxels[b, v, VOX_POINTS + j]
+                    FX[2 * i] = 1
+                    FX[2 * i + 1] = 1
+    for e in range(ne):
+        if ti.static(not spilled):
+            EA[e], EB[e] = edges[b, e, 0], edges[b, e, 1]
+            EK[e], EL0[e] = edge_params[b, e, 0], edge_params[b, e, 1]
+        LO2[e] = EL0[e] * EL0[e] * (0.75 * 0.75 * (1.0 + LIMIT_MARGIN))
+        HI2[e] = EL0[e] * EL0[e] * (1.25 * 1.25 * (1.0 - LIMIT_MARGIN))
+    n_surf = 0
+    n_rigid = 0
+    for v in range(nv):
+        if ti.static(not spilled):
+            for j in ti.static(range(4)):
+                VP[v, j] = voxels[b, v, VOX_POINTS + j]
+                VF[v, j] = voxels[b, v, VOX_FLAGS + j]
+            VRC[v, 0], VRC[v, 1] = voxels[b, v, VOX_INFO], voxels[b, v, VOX_INFO + 1]
+        if (VF[v, 0] | VF[v, 1] | VF[v, 2] | VF[v, 3]) & 1 and not pinned(v, VP, FX):
+            surface[n_surf] = v
+            n_surf += 1
+        if voxels[b, v, VOX_INFO + 2] == RIGID:
+            for s in ti.static(range(4)):
+                rigid[n_rigid] = voxels[b, v, VOX_EDGES + s]
+                n_rigid += 1
+    n_move = n_surf  # surface voxels that can move, then the pinned ones
+    n_robot_surf = n_surf  # the robot's surface voxels: the instability check's threshold
+    if ti.static(scene):
+        for v in range(nv):
+            if (VF[v, 0] | VF[v, 1] | VF[v, 2] | VF[v, 3]) & 1 and pinned(v, VP, FX):
+                surface[n_surf] = v
+                n_surf += 1
+        n_robot_surf = 0
+        for ix in range(n_move):
+            n_robot_surf += ti.select(VB[surface[ix]] == 0, 1, 0)
+    if ti.static(not scene):
+        surface_pairs(pair_bits, surface, n_surf, VP, VRC)
+    for i in range(n):
+        for k in ti.static(range(2)):
+            P[2 * i + k] = state[POS, b, i, k]
+            V[2 * i + k] = state[VEL, b, i, k]
+            U[2 * i + k] = state[VEL_TRUE, b, i, k]
+            Q[2 * i + k] = state[POS_LAST, b, i, k]
+    for e in range(ne):  # actuator goals (spec §3.3)
+        a0 = edges[b, e, 2]
+        g = EL0[e]
+        if a0 >= 0:
+            total = 0.0 + ti.min(ti.max(actions[b, a0], ACTION_MIN), ACTION_MAX)
+            count = 1
+            a1 = edges[b, e, 3]
+            if a1 >= 0:
+                total += ti.min(ti.max(actions[b, a1], ACTION_MIN), ACTION_MAX)
+                count = 2
+            g = total * (EL0[e] / count)
+        goal[e] = g
+    for _ in range(n_steps):
+        if status[b, DONE] == 0:
+            before = com_x(P, n_robot)
+            unstable = False
+            for _s in range(substeps):
+                if not unstable:
+                    overlaps = contacts(P, U, C, box, surface, n_surf, n_move, n, nv, VP, VF, VRC, VB, pair_bits,
+                                        cand, walker, scene, ter_geom, ter_flags, ter_cells)
+                    for j in range(2 * n):
+                        P0[j] = P[j]
+                        V0[j] = V[j]
+                        SP[j] = P[j]
+                        SV[j] = V[j]
+                    for stage in range(4):  # RK4; a runtime loop keeps one copy of the forces
+                        stage_forces(SP, SV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, stage == 0)
+                        half = 0.5
+                        if stage == 2:
+                            half = 1.0
+                        weight = 2.0
+                        if stage == 0 or stage == 3:
+                            weight = 1.0
+                        for j in range(2 * n):
+                            kp = SV[j] * DT
+                            kv = F[j] / 1.0 * DT
+                            # Stage 0 starts the sums (0 + 1 * k would turn -0.0 into 0.0).
+                            AP[j] = ti.select(stage == 0, kp, AP[j] + weight * kp)
+                            AV[j] = ti.select(stage == 0, kv, AV[j] + weight * kv)
+                            SP[j] = P0[j] + kp * half
+                            SV[j] = V0[j] + kv * half
+                    for j in range(2 * n):
+                        if ti.static(scene):  # EvoGym zeroes the update of fixed points
+                            P[j] = P0[j] + ti.select(FX[j] == 1, 0.0, AP[j] / 6.0)
+                            V[j] = V0[j] + ti.select(FX[j] == 1, 0.0, AV[j] / 6.0)
+                        else:
+                            P[j] = P0[j] + AP[j] / 6.0
+                            V[j] = V0[j] + AV[j] / 6.0
+                    edge_limits(P, EX, EY, hits, ne, EA, EB, EL0, LO2, HI2, rigid, n_rigid, scene, FX)
+                    for j in range(2 * n):
+                        U[j] = (P[j] - Q[j]) / DT
+                        Q[j] = P[j]
+                    unstable = overlaps > n_robot_surf
+            if ti.static(substeps != SUBSTEPS):
+                before = metrics[b, COM_X]
+            ends_step = first + substeps == SUBSTEPS
+            reward = 0.0
+            if unstable:  # EvoGym keeps the last snapshot and ends the episode with -3
+                reward -= UNSTABLE_PENALTY
+                status[b, DONE] = 1
+                status[b, UNSTABLE] = 1
+            else:
+                for i in range(n):
+                    for k in ti.static(range(2)):
+                        state[POS, b, i, k] = P[2 * i + k]
+                        state[VEL, b, i, k] = V[2 * i + k]
+                        state[VEL_TRUE, b, i, k] = U[2 * i + k]
+                        state[POS_LAST, b, i, k] = Q[2 * i + k]
+                if ends_step:
+                    status[b, STEPS] += 1
+                    after = com_x(P, n_robot)
+                    reward = after - before
+                    metrics[b, COM_X] = after
+                    if ti.static(walker):
+                        if after > GOAL_X:
+                            reward += GOAL_BONUS
+                            status[b, DONE] = 1
+                            status[b, GOAL] = 1
+            if unstable or ends_step:
+                metrics[b, LAST_REWARD] = reward
+                metrics[b, REWARD_SUM] += reward
 
 
 @ti.kernel

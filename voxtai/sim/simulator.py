@@ -16,6 +16,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
+import taichi as ti
 import torch
 
 from voxtai.sim import kernels
@@ -28,6 +29,7 @@ from voxtai.sim.threads import serial_pays
 from voxtai.sim.worlds import check_start, load_world, terrain_arrays
 
 MAX_BATCH = 1 << 17  # robots per simulator batch: about 5 GB of state and controllers at the most
+SPILL_ABOVE_POINTS = 128  # see BatchSim.spilled
 
 
 def local_array_sizes(rows: int, cols: int) -> tuple[int, int, int]:
@@ -50,6 +52,14 @@ def _require_real(values, name: str):
     if not ok:
         raise VoxtaiError(f"{name}: target ratios must be real numbers, got {kind} values")
     return values
+
+
+def _device_copy(x: torch.Tensor):
+    """A Taichi ndarray on the device holding tensor x."""
+    dtype = {torch.float64: ti.f64, torch.float32: ti.f32, torch.int32: ti.i32}[x.dtype]
+    out = ti.ndarray(dtype, tuple(x.shape))
+    out.from_numpy(x.contiguous().numpy())
+    return out
 
 
 class BatchSim:
@@ -95,6 +105,18 @@ class BatchSim:
         if self.has_bodies:
             extra = [sum(getattr(b.mesh, k) for b in self.world.bodies) for k in ("n_points", "n_edges", "n_voxels")]
             self._local_sizes = tuple(1 << (a + e - 1).bit_length() for a, e in zip(self._local_sizes, extra))
+        # A world of hundreds of points keeps each entry's working state in global scratch arrays
+        # (kernels.advance's `spilled`); every other world in thread-local arrays, as before.
+        self.spilled = self.has_bodies and self._local_sizes[0] > SPILL_ABOVE_POINTS
+        n_p, n_e, n_v = shape_p[1], self.topology.edges.shape[1], self.topology.voxels.shape[1]
+        if self.spilled:
+            self._local_sizes = (1, 1, 1)  # unused: one compiled kernel for every spilled world
+            self._scratch = (zeros(b, len(kernels.SPILL_REALS), max(2 * n_p, n_e)),
+                             zeros(b, len(kernels.SPILL_INTS), max(4 * n_v, 2 * n_p, n_e), dtype=torch.int32),
+                             zeros(b, n_v + n_v // kernels.CHUNK + 1, 4))
+        else:
+            self._scratch = (zeros(1, 1, 1), zeros(1, 1, 1, dtype=torch.int32), zeros(1, 1, 1))
+        self._device: dict | None = None  # Taichi ndarrays of the kernel's arguments (Vulkan, _step_on_device)
         self.status = zeros(b, 4, dtype=torch.int32)
         self.metrics = zeros(b, 4)
         self.draw_offsets = np.zeros((b, 2), np.int64)  # cells the drawn bodies are moved by (worlds.World.drawn)
@@ -197,28 +219,52 @@ class BatchSim:
         work_s = self.batch_size * n_steps * kernels.ROBOT_STEP_CPU_S[self.backend.precision]
         serial = serial_pays(work_s, self.backend.arch)
         spread = 1 if self.backend.gpu or serial else self.substeps.CPU_SPREAD
-        g = self.terrain
-        k = self.substeps
-
-        def launch(steps: int, first: int, substeps: int) -> None:
-            k.advance(steps, first, substeps, spread, serial, *self._local_sizes, self.walker_ground, self.has_bodies,
-                      a, self.state, self.status, self.metrics, t.counts, t.edges, t.edge_params, t.voxels,
-                      g.geometry, g.flags, g.cells)
-
-        if self.backend.arch != "vulkan":
-            launch(n_steps, 0, k.SUBSTEPS)
+        if not self.backend.resident:
+            g, k = self.terrain, self.substeps
+            k.advance(n_steps, 0, k.SUBSTEPS, spread, serial, *self._local_sizes, self.walker_ground, self.has_bodies,
+                      self.spilled, a, self.state, self.status, self.metrics, t.counts, t.edges, t.edge_params,
+                      t.voxels, g.geometry, g.flags, g.cells, *self._scratch)
             return
-        # Vulkan: a few substeps per launch, under lavapipe's cap on one invocation's loop iterations
-        # (kernels.SPIRV_SUBSTEPS). A robot that turns unstable within a step gets back the state it
-        # had at the step's start, as in one launch per step, which does not write that state.
+        self._step_on_device(a, n_steps)
+
+    def _step_on_device(self, actions: torch.Tensor, n_steps: int) -> None:
+        """Vulkan: torch cannot address the device's memory, and Taichi would copy every torch
+        argument to the device and back at every launch. So the kernel's arrays live in Taichi
+        ndarrays (the topology, terrain and scratch uploaded once, at the first step); a call
+        uploads the actions and the state the host may have changed (reset, halt), runs on the
+        device, and brings back the point state, status and metrics once at the end.
+
+        A few substeps per launch, under lavapipe's cap on one invocation's loop iterations
+        (kernels.SPIRV_SUBSTEPS). A robot that turns unstable within a step gets back the state it
+        had at the step's start, as in one launch per step, which does not write that state."""
+        k, t, g = self.substeps, self.topology, self.terrain
+        if self._device is None:
+            self._device = {name: _device_copy(x) for name, x in (
+                ("counts", t.counts), ("edges", t.edges), ("edge_params", t.edge_params), ("voxels", t.voxels),
+                ("geometry", g.geometry), ("flags", g.flags), ("cells", g.cells), ("reals", self._scratch[0]),
+                ("ints", self._scratch[1]), ("box", self._scratch[2]), ("state", self.state), ("start", self.state),
+                ("status", self.status), ("metrics", self.metrics), ("actions", actions))}
+        d = self._device
+        if tuple(d["actions"].shape) != tuple(actions.shape):
+            d["actions"] = _device_copy(actions)
+        for name, x in (("actions", actions), ("state", self.state), ("status", self.status), ("metrics", self.metrics)):
+            d[name].from_numpy(x.numpy())
         for _ in range(n_steps):
-            start = self.state.clone()
+            d["start"].copy_from(d["state"])
             stable = self.status[:, k.UNSTABLE] == 0
             for first in range(0, k.SUBSTEPS, k.SPIRV_SUBSTEPS):
-                launch(1, first, k.SPIRV_SUBSTEPS)
+                k.advance(1, first, k.SPIRV_SUBSTEPS, 1, False, *self._local_sizes, self.walker_ground, self.has_bodies,
+                          self.spilled, d["actions"], d["state"], d["status"], d["metrics"], d["counts"], d["edges"],
+                          d["edge_params"], d["voxels"], d["geometry"], d["flags"], d["cells"], d["reals"], d["ints"],
+                          d["box"])
+            self.status.copy_(torch.from_numpy(d["status"].to_numpy()))
             failed = stable & (self.status[:, k.UNSTABLE] != 0)
             if bool(failed.any()):
-                self.state[:, failed] = start[:, failed]
+                state, start = (torch.from_numpy(d[n].to_numpy()) for n in ("state", "start"))
+                state[:, failed] = start[:, failed]
+                d["state"].from_numpy(state.numpy())
+        self.state.copy_(torch.from_numpy(d["state"].to_numpy()))
+        self.metrics.copy_(torch.from_numpy(d["metrics"].to_numpy()))
 
     def halt(self, mask: torch.Tensor) -> None:
         """End the episodes of the robots in `mask` (e.g. at the time limit): they no longer move."""

@@ -29,7 +29,7 @@ TASK_NAMES = (
     "Flipper-v0", "Balancer-v0", "Balancer-v1", "AreaMaximizer-v0", "AreaMinimizer-v0",
     "WingspanMazimizer-v0", "HeightMaximizer-v0",
     "BidirectionalWalker-v0", "Carrier-v0", "Carrier-v1", "Pusher-v0", "Pusher-v1", "Thrower-v0", "Catcher-v0",
-    "BeamToppler-v0", "BeamSlider-v0", "Lifter-v0",
+    "BeamToppler-v0", "BeamSlider-v0", "Lifter-v0", "BridgeWalker-v0", "CaveCrawler-v0", "Climber-v1", "Traverser-v0",
 )
 
 

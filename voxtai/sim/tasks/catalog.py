@@ -37,7 +37,7 @@ class Task:
     name: str
     terms: tuple[str, ...]
     judge: Callable | None  # None: Walker-v0, whose reward and goal the kernel computes
-    sight_objects: tuple[str, ...] = ()  # terrain objects the floor/ceil term sees
+    sight_objects: tuple[str, ...] = ()  # terrain objects and bodies the floor/ceil terms see
 
     @property
     def sight_terms(self) -> tuple[str, ...]:
@@ -231,6 +231,7 @@ STAIRS = ("vel", "ort", "rel", "floor")
 PACKAGE = ("vel", "delta:package", "vel:package", "rel")
 PLATFORMS_5 = tuple(f"platform_{i}" for i in range(1, 6))
 PLATFORMS_7 = tuple(f"platform_{i}" for i in range(1, 8))
+BLOCKS = tuple(f"block_{i}" for i in range(27))
 UP_STEPPER_FLIP = (math.pi / 2 - math.pi / 12, 3 * math.pi / 2 + math.pi / 12)
 
 TASKS: dict[str, Task] = {t.name: t for t in (
@@ -262,4 +263,8 @@ TASKS: dict[str, Task] = {t.name: t for t in (
     Task("BeamToppler-v0", ("delta:beam", "vel", "vel:beam", "ort:beam", "rel"), _beam(topple=True)),
     Task("BeamSlider-v0", ("delta:beam", "vel", "vel:beam", "ort:beam", "rel"), _beam(topple=False)),
     Task("Lifter-v0", ("vel", "delta:package", "vel:package", "ort:package", "rel"), _lift),
+    Task("BridgeWalker-v0", ("vel", "ort", "rel"), _traverse(60 * H, bonus=1.0, flip=None)),
+    Task("CaveCrawler-v0", ("vel", "rel", "floor", "ceil"), _traverse(69 * H, bonus=1.0, flip=None), ("terrain",)),
+    Task("Climber-v1", ("vel", "rel"), _climb(65 * H)),
+    Task("Traverser-v0", STAIRS, _traverse(59 * H, flip=None), ("ground",) + BLOCKS),
 )}

@@ -47,20 +47,23 @@ def terrain_sight(com_voxels: torch.Tensor, terrain_voxels: torch.Tensor, sight_
 
     For each voxel column i = -d..d around the COM (voxel units), the vertical distance from the
     COM to the highest terrain point below it (lowest above it) whose x lies strictly within
-    half a voxel of COM x + i, clipped to 0..sight_range; sight_range where no point is seen."""
-    tx, ty = terrain_voxels[:, 0], terrain_voxels[:, 1]  # (NT,)
+    half a voxel of COM x + i, clipped to 0..sight_range; sight_range where no point is seen.
+    `terrain_voxels` is (NT, 2), the same for every robot, or (B, NT, 2) where the terrain moves
+    (bodies of the world that the task counts as terrain)."""
+    terrain = terrain_voxels if terrain_voxels.ndim == 3 else terrain_voxels[None]
+    tx, ty = terrain[:, None, :, 0], terrain[:, None, :, 1]  # (B or 1, 1, NT)
     cx, cy = com_voxels[:, :1], com_voxels[:, 1:]  # (B, 1)
     offsets = torch.arange(-sight_dist, sight_dist + 1, device=tx.device, dtype=tx.dtype)
     lo = cx + (offsets - 0.5)  # (B, K)
     hi = cx + (offsets + 0.5)
-    side = ty[None, :] > cy if above else ty[None, :] < cy  # (B, NT)
-    near = (tx[None, :] > cx - (sight_dist + 0.5)) & (tx[None, :] < cx + (sight_dist + 0.5)) & side
-    seen = near[:, None, :] & (tx[None, None, :] > lo[..., None]) & (tx[None, None, :] < hi[..., None])
+    side = ty > cy[..., None] if above else ty < cy[..., None]  # (B, 1, NT)
+    near = (tx > cx[..., None] - (sight_dist + 0.5)) & (tx < cx[..., None] + (sight_dist + 0.5)) & side
+    seen = near & (tx > lo[..., None]) & (tx < hi[..., None])  # (B, K, NT)
     if above:
-        nearest = torch.where(seen, ty[None, None, :], math.inf).amin(dim=2)
+        nearest = torch.where(seen, ty, math.inf).amin(dim=2)
         height = torch.where(seen.any(dim=2), nearest, cy + sight_range) - cy
     else:
-        nearest = torch.where(seen, ty[None, None, :], -math.inf).amax(dim=2)
+        nearest = torch.where(seen, ty, -math.inf).amax(dim=2)
         height = cy - torch.where(seen.any(dim=2), nearest, cy - sight_range)
     return height.clamp(0, sight_range) * VOXEL_SIZE
 

@@ -108,10 +108,12 @@ class TaskRun:
         self.mask = torch.arange(n_p, device=dev)[None, :] < sim.topology.n_points[:, None]
         self.limit = sim.world.max_episode_steps if max_episode_steps is None else max_episode_steps
         self.sight_dist = sim.world.sight_dist or 0
-        self.sight_voxels = None
-        if self.task.sight_terms:  # EvoGym reads the terrain back in voxel units: its own values
-            seen = [t.evogym_points.T for t in sim.world.terrain if t.name in self.task.sight_objects]
-            self.sight_voxels = torch.from_numpy(np.concatenate(seen)).to(device=dev, dtype=dt)
+        # What the floor/ceil terms see: fixed terrain, read back in voxel units as EvoGym does (its
+        # own values), and the world's bodies that the task counts as terrain, where they are now.
+        terrain = {t.name: t for t in sim.world.terrain}
+        seen = [terrain[name].evogym_points.T for name in self.task.sight_objects if name in terrain]
+        self.sight_voxels = torch.from_numpy(np.concatenate(seen or [np.zeros((0, 2))])).to(device=dev, dtype=dt)
+        self.sight_bodies = tuple(name for name in self.task.sight_objects if name not in terrain)
         b = sim.batch_size
         self.steps = torch.zeros(b, dtype=torch.int64, device=dev)
         self.terminated = torch.zeros(b, dtype=torch.bool, device=dev)
@@ -240,7 +242,11 @@ class TaskRun:
         sim, frame = self.sim, self._last
         kind, _, body = term.partition(":")
         if kind in ("floor", "ceil"):
-            return measures.terrain_sight(frame.com_voxels, self.sight_voxels, self.sight_dist, above=kind == "ceil")
+            seen = self.sight_voxels
+            if self.sight_bodies:
+                moving = [frame.body(name).voxels for name in self.sight_bodies]
+                seen = torch.cat([seen.expand(sim.batch_size, -1, -1)] + moving, dim=1)
+            return measures.terrain_sight(frame.com_voxels, seen, self.sight_dist, above=kind == "ceil")
         if kind == "vel":
             vel = sim.gather_points(sim.vel, self.body_index(body)) if body else sim.vel
             return measures.mean_point(vel / VOXEL_SIZE, (frame.body(body) if body else frame).n_points) * VOXEL_SIZE
