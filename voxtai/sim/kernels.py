@@ -606,22 +606,37 @@ class EntryView:
         return impl.subscript(None, self.array, *self.lead, *index, *self.tail)
 
 
-# Rows of advance()'s global scratch arrays (spilled entries): reals of 2 NP or NE entries, ints.
+class FlatView:
+    """A row of a flat global scratch array from `start` (row-major rows of `stride` for 2-D
+    subscripts), subscripted as the thread-local arrays are: one add per access, where a 3-D
+    ndarray subscript multiplies by the array's runtime shape."""
+
+    def __init__(self, array, start, stride: int = 0):
+        self.array, self.start, self.stride = array, start, stride
+
+    def __getitem__(self, index):
+        if isinstance(index, tuple):
+            index = index[0] * self.stride + index[1]
+        return impl.subscript(None, self.array, self.start + index)
+
+
+# Rows of advance()'s flat scratch arrays (spilled entries), each entry's rows after one another:
+# reals of max(2 NP, NE) entries, ints of max(4 NV, 2 NP, NE), box rows of 4 per voxel and chunk.
 SPILL_REALS = ("LO2", "HI2", "P", "V", "U", "Q", "P0", "V0", "SP", "SV", "AP", "AV", "F", "C", "goal", "rest",
                "EX", "EY")
 SPILL_INTS = ("rigid", "surface", "hits", "FX", "pair_bits", "cand")
 
 
-def spilled_arrays(b, edges, voxels, edge_params, reals, ints, box):
+def spilled_arrays(b, edges, voxels, edge_params, reals, real_row, ints, int_row, box, box_row):
     """advance_entry()'s arrays for entry b in global memory: the topology read where it lies, the
-    working state in the scratch rows (SPILL_REALS, SPILL_INTS; box (B, NV, 4))."""
-    scratch = {name: EntryView(reals, (b, r)) for r, name in enumerate(SPILL_REALS)}
-    scratch.update({name: EntryView(ints, (b, r)) for r, name in enumerate(SPILL_INTS)})
+    working state in the entry's scratch rows (row lengths real_row, int_row, box_row)."""
+    scratch = {name: FlatView(reals, (b * len(SPILL_REALS) + r) * real_row) for r, name in enumerate(SPILL_REALS)}
+    scratch.update({name: FlatView(ints, (b * len(SPILL_INTS) + r) * int_row) for r, name in enumerate(SPILL_INTS)})
     topology = (EntryView(edges, (b,), (0,)), EntryView(edges, (b,), (1,)), EntryView(edge_params, (b,), (0,)),
                 EntryView(edge_params, (b,), (1,)), EntryView(voxels, (b,), shift=VOX_POINTS),
                 EntryView(voxels, (b,), shift=VOX_FLAGS), EntryView(voxels, (b,), shift=VOX_INFO),
                 EntryView(voxels, (b,), (VOX_BODY,)))
-    return topology + tuple(scratch[name] for name in LOCAL_ORDER) + (EntryView(box, (b,)),)
+    return topology + tuple(scratch[name] for name in LOCAL_ORDER) + (FlatView(box, b * box_row, 4),)
 
 
 # advance_entry()'s working arrays after the topology (EA, EB, EK, EL0, VP, VF, VRC, VB).
@@ -636,8 +651,9 @@ def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.
             counts: arr, edges: arr, edge_params: arr, voxels: arr, ter_geom: arr, ter_flags: arr, ter_cells: arr,
             reals: arr, ints: arr, box: arr):
     """Advance every unfinished robot by up to n_steps env steps with its held `actions`
-    (advance_entry); `spilled` keeps each entry's working state in the global scratch arrays
-    `reals` (B, 18, max(2 NP, NE)), `ints` (B, 6, max(4 NV, 2 NP, NE)) and `box` (B, NV + NV / 8 + 1, 4) instead
+    (advance_entry); `spilled` keeps each entry's working state in the flat global scratch arrays
+    `reals` (B x 18 rows of max(2 NP, NE)), `ints` (B x 6 rows of max(4 NV, 2 NP, NE)) and `box`
+    (B rows of 4 x (NV + NV / 8 + 1)) instead
     of thread-local arrays sized max_points, max_edges, max_voxels: a world of hundreds of points
     (a soft bridge, a pipe, a field of loose blocks) would not fit a thread's registers and stack,
     and Taichi compiles local arrays of that size for many minutes. Elsewhere the scratch arrays
@@ -652,9 +668,14 @@ def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.
         b = task // spread
         if task % spread == 0 and status[b, DONE] == 0:
             if ti.static(spilled):
+                n_entries = status.shape[0]
+                real_row = reals.shape[0] // (n_entries * ti.static(len(SPILL_REALS)))
+                int_row = ints.shape[0] // (n_entries * ti.static(len(SPILL_INTS)))
+                box_row = box.shape[0] // n_entries
                 advance_entry(b, n_steps, first, substeps, walker, scene, True, actions, state, status, metrics,
                               counts, edges, edge_params, voxels, ter_geom, ter_flags, ter_cells,
-                              *ti.static(spilled_arrays(b, edges, voxels, edge_params, reals, ints, box)))
+                              *ti.static(spilled_arrays(b, edges, voxels, edge_params, reals, real_row, ints, int_row,
+                                                        box, box_row)))
             else:
                 # The entry's topology, copied once per call so the substep loops index local arrays.
                 EA = ti.Vector.zero(ti.i32, max_edges)

@@ -111,11 +111,11 @@ class BatchSim:
         n_p, n_e, n_v = shape_p[1], self.topology.edges.shape[1], self.topology.voxels.shape[1]
         if self.spilled:
             self._local_sizes = (1, 1, 1)  # unused: one compiled kernel for every spilled world
-            self._scratch = (zeros(b, len(kernels.SPILL_REALS), max(2 * n_p, n_e)),
-                             zeros(b, len(kernels.SPILL_INTS), max(4 * n_v, 2 * n_p, n_e), dtype=torch.int32),
-                             zeros(b, n_v + n_v // kernels.CHUNK + 1, 4))
+            self._scratch = (zeros(b * len(kernels.SPILL_REALS) * max(2 * n_p, n_e)),
+                             zeros(b * len(kernels.SPILL_INTS) * max(4 * n_v, 2 * n_p, n_e), dtype=torch.int32),
+                             zeros(b * (n_v + n_v // kernels.CHUNK + 1) * 4))
         else:
-            self._scratch = (zeros(1, 1, 1), zeros(1, 1, 1, dtype=torch.int32), zeros(1, 1, 1))
+            self._scratch = (zeros(1), zeros(1, dtype=torch.int32), zeros(1))
         self._device: dict | None = None  # Taichi ndarrays of the kernel's arguments (Vulkan, _step_on_device)
         self.status = zeros(b, 4, dtype=torch.int32)
         self.metrics = zeros(b, 4)
