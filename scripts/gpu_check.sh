@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Prepared GPU check (README): parity replays on CUDA in f64 and f32, then the CUDA benchmark at
-# batch 1024, 16384 and 65536, all written to one file. Usage: scripts/gpu_check.sh [OUT_FILE]
+# Prepared GPU check (README): parity replays on CUDA in f64 and f32, then the CUDA benchmark at batch 1024,
+# 16384 and 65536; the float64 replays and a benchmark on Vulkan too where the GPU has a Vulkan driver; all
+# written to one file. Usage: scripts/gpu_check.sh [OUT_FILE]
 # Taichi is installed from wheels in .whl/ when present (for machines without a package index),
 # else from PyPI; voxtai itself runs from this checkout.
 set -euo pipefail
@@ -21,4 +22,4 @@ if ! "$py" -c "import taichi" >/dev/null 2>&1; then
   fi
 fi
 export PYTHONUNBUFFERED=1
-exec timeout 300 "$py" scripts/gpu_check.py --out "$out"
+exec timeout 420 "$py" scripts/gpu_check.py --out "$out"

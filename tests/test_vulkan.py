@@ -1,7 +1,9 @@
-"""The GPU code path, run on Vulkan: short float64 replays of EvoGym recordings (criterion of
-tests/data/REFERENCE.md: every point within 1e-6 grid units), on Walker-v0 and on a world with a
-second body. Mesa's lavapipe runs it on the CPU (slowly: seconds per step), so the replays are
-short; skipped, with the reason, where no Vulkan device exists."""
+"""The GPU code path, run on Vulkan: float64 replays of EvoGym recordings over their first 100
+steps (criterion of tests/data/REFERENCE.md: every point, and every observation entry, within 1e-6
+grid units before half the chaos onset), on Walker-v0 (the biped, which once diverged under
+GPU-style execution, and the worm), a fixed-terrain task and a world with a second body. Mesa's
+lavapipe runs it on the CPU (about 0.1 s a step, most of the test's minute is compiling);
+skipped, with the reason, where no Vulkan device exists."""
 
 from pathlib import Path
 
@@ -9,11 +11,12 @@ import numpy as np
 import pytest
 
 from voxtai.sim.backend import has_vulkan_device
-from voxtai.sim.replay import load_case, replay
+from voxtai.sim.replay import load_case, replay, short_horizon
 
 DATA = Path(__file__).parent / "data"
-STEPS = 8
-CASES = [DATA / "walker_worm_sine.npz", DATA / "objects" / "pusher_v0_random20261218a_sine.npz"]
+STEPS = 100
+CASES = [DATA / "walker_biped_sine.npz", DATA / "walker_worm_sine.npz", DATA / "tasks" / "upstepper_v0_biped_sine.npz",
+         DATA / "objects" / "pusher_v0_random20261218a_sine.npz"]
 
 pytestmark = [
     pytest.mark.slow,
@@ -28,7 +31,11 @@ def test_float64_on_vulkan_follows_evogym_point_by_point():
         c.actions = c.actions[:STEPS]
     for case, ours in zip(cases, replay(cases, arch="vulkan", precision="f64")):
         ref = case.reference
+        checked = min(STEPS, short_horizon(ref)) + 1
         assert ours.steps == STEPS, case.name
-        assert np.abs(ours.pos - ref["pos"][: STEPS + 1]).max() <= 1e-6, case.name
+        assert checked > 40, case.name
+        assert np.abs(ours.pos[:checked] - ref["pos"][:checked]).max() <= 1e-6, case.name
         for name, points in ours.bodies.items():
-            assert np.abs(points - ref[f"pos_{name}"][: STEPS + 1]).max() <= 1e-6, (case.name, name)
+            assert np.abs(points[:checked] - ref[f"pos_{name}"][:checked]).max() <= 1e-6, (case.name, name)
+        if "obs" in ref:
+            assert np.abs(ours.obs[:checked] - ref["obs"][:checked]).max() <= 1e-6, case.name

@@ -646,7 +646,7 @@ LOCAL_ORDER = ("rigid", "surface", "LO2", "HI2", "hits", "FX", "pair_bits", "can
 
 @ti.kernel
 def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.template(), serial: ti.template(),
-            max_points: ti.template(), max_edges: ti.template(), max_voxels: ti.template(), walker: ti.template(),
+            threads: ti.template(), max_points: ti.template(), max_edges: ti.template(), max_voxels: ti.template(), walker: ti.template(),
             scene: ti.template(), spilled: ti.template(), actions: arr, state: arr, status: arr, metrics: arr,
             counts: arr, edges: arr, edge_params: arr, voxels: arr, ter_geom: arr, ter_flags: arr, ter_cells: arr,
             reals: arr, ints: arr, box: arr):
@@ -663,9 +663,16 @@ def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.
     # b * spread ... and the others are skipped (a few ns each, against ~1e5 cycles per
     # robot-step), so every core gets robots. On CUDA spread = 1: one thread per robot. A small
     # batch runs `serial` on the calling thread (threads.py), with spread = 1.
+    # On SPIR-V a loop of runtime length launches 65,536 invocations (Taichi's grid-stride loop),
+    # each of which lavapipe sets up at ~1.4 us however little it does: 0.09 s per launch. There
+    # `threads` (the batch size rounded up to a power of two) fixes the count at compile time, and
+    # the threads past the batch do nothing. 0: the runtime count.
     ti.loop_config(serialize=serial)
-    for task in range(status.shape[0] * spread):
+    for task in range(threads if ti.static(threads) else status.shape[0] * spread):
         b = task // spread
+        if ti.static(threads):
+            if b >= status.shape[0]:
+                continue
         if task % spread == 0 and status[b, DONE] == 0:
             if ti.static(spilled):
                 n_entries = status.shape[0]

@@ -54,10 +54,14 @@ def _require_real(values, name: str):
     return values
 
 
+def _device_array(x: torch.Tensor):
+    """A Taichi ndarray on the device of tensor x's shape and type (its values not copied)."""
+    return ti.ndarray({torch.float64: ti.f64, torch.float32: ti.f32, torch.int32: ti.i32}[x.dtype], tuple(x.shape))
+
+
 def _device_copy(x: torch.Tensor):
     """A Taichi ndarray on the device holding tensor x."""
-    dtype = {torch.float64: ti.f64, torch.float32: ti.f32, torch.int32: ti.i32}[x.dtype]
-    out = ti.ndarray(dtype, tuple(x.shape))
+    out = _device_array(x)
     out.from_numpy(x.contiguous().numpy())
     return out
 
@@ -106,10 +110,13 @@ class BatchSim:
             extra = [sum(getattr(b.mesh, k) for b in self.world.bodies) for k in ("n_points", "n_edges", "n_voxels")]
             self._local_sizes = tuple(1 << (a + e - 1).bit_length() for a, e in zip(self._local_sizes, extra))
         # A world of hundreds of points keeps each entry's working state in global scratch arrays
-        # (kernels.advance's `spilled`); every other world in thread-local arrays, as before.
-        self.spilled = self.has_bodies and self._local_sizes[0] > SPILL_ABOVE_POINTS
-        n_p, n_e, n_v = shape_p[1], self.topology.edges.shape[1], self.topology.voxels.shape[1]
+        # (kernels.advance's `spilled`); so does every world with other bodies on Vulkan, whose
+        # thread-local arrays lavapipe compiles for minutes (Pusher-v0: over 3 min against 30 s; a
+        # step then costs 0.13 s against 0.16 s spilled, batch 16); every other world in
+        # thread-local arrays, as before (Walker-v0 on lavapipe: 0.10 s a step against 0.15 s spilled).
+        self.spilled = self.has_bodies and (self._local_sizes[0] > SPILL_ABOVE_POINTS or self.backend.resident)
         if self.spilled:
+            n_p, n_e, n_v = shape_p[1], self.topology.edges.shape[1], self.topology.voxels.shape[1]
             self._local_sizes = (1, 1, 1)  # unused: one compiled kernel for every spilled world
             self._scratch = (zeros(b * len(kernels.SPILL_REALS) * max(2 * n_p, n_e)),
                              zeros(b * len(kernels.SPILL_INTS) * max(4 * n_v, 2 * n_p, n_e), dtype=torch.int32),
@@ -221,7 +228,7 @@ class BatchSim:
         spread = 1 if self.backend.gpu or serial else self.substeps.CPU_SPREAD
         if not self.backend.resident:
             g, k = self.terrain, self.substeps
-            k.advance(n_steps, 0, k.SUBSTEPS, spread, serial, *self._local_sizes, self.walker_ground, self.has_bodies,
+            k.advance(n_steps, 0, k.SUBSTEPS, spread, serial, 0, *self._local_sizes, self.walker_ground, self.has_bodies,
                       self.spilled, a, self.state, self.status, self.metrics, t.counts, t.edges, t.edge_params,
                       t.voxels, g.geometry, g.flags, g.cells, *self._scratch)
             return
@@ -242,18 +249,20 @@ class BatchSim:
             self._device = {name: _device_copy(x) for name, x in (
                 ("counts", t.counts), ("edges", t.edges), ("edge_params", t.edge_params), ("voxels", t.voxels),
                 ("geometry", g.geometry), ("flags", g.flags), ("cells", g.cells), ("reals", self._scratch[0]),
-                ("ints", self._scratch[1]), ("box", self._scratch[2]), ("state", self.state), ("start", self.state),
-                ("status", self.status), ("metrics", self.metrics), ("actions", actions))}
+                ("ints", self._scratch[1]), ("box", self._scratch[2]))}
+            self._device.update({name: _device_array(x) for name, x in (
+                ("state", self.state), ("start", self.state), ("status", self.status), ("metrics", self.metrics))})
         d = self._device
-        if tuple(d["actions"].shape) != tuple(actions.shape):
-            d["actions"] = _device_copy(actions)
+        if "actions" not in d or tuple(d["actions"].shape) != tuple(actions.shape):
+            d["actions"] = _device_array(actions)
         for name, x in (("actions", actions), ("state", self.state), ("status", self.status), ("metrics", self.metrics)):
             d[name].from_numpy(x.numpy())
+        threads = 1 << (self.batch_size - 1).bit_length()  # kernels.advance's `threads`
         for _ in range(n_steps):
             d["start"].copy_from(d["state"])
             stable = self.status[:, k.UNSTABLE] == 0
             for first in range(0, k.SUBSTEPS, k.SPIRV_SUBSTEPS):
-                k.advance(1, first, k.SPIRV_SUBSTEPS, 1, False, *self._local_sizes, self.walker_ground, self.has_bodies,
+                k.advance(1, first, k.SPIRV_SUBSTEPS, 1, False, threads, *self._local_sizes, self.walker_ground, self.has_bodies,
                           self.spilled, d["actions"], d["state"], d["status"], d["metrics"], d["counts"], d["edges"],
                           d["edge_params"], d["voxels"], d["geometry"], d["flags"], d["cells"], d["reals"], d["ints"],
                           d["box"])

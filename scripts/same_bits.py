@@ -1,0 +1,102 @@
+"""Are this tree's CPU trajectories the same bits as another commit's? A study started on one commit
+goes on on the next only when they are, so every kernel change is checked with this.
+
+    git worktree add --detach /tmp/base <commit>
+    python scripts/same_bits.py --against /tmp/base [--steps 60] [--precision f64]
+
+Each tree replays, in its own Python process, the first `--steps` steps of EvoGym recordings on the
+CPU: three Walker-v0 references, the sine case of every fixed-terrain task and every recording of
+the worlds with other bodies (tests/data). Every array (positions, velocities, rewards,
+observations, the other bodies' points) is compared byte for byte; a case whose task the other
+tree does not know is listed as skipped. Exit status 1 when any array differs."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+DATA = ROOT / "tests" / "data"
+
+
+def cases() -> list[Path]:
+    walker = [DATA / f"walker_{name}.npz" for name in ("biped_sine", "worm_random", "random1_3_sine")]
+    return walker + sorted((DATA / "tasks").glob("*_sine.npz")) + sorted((DATA / "objects").glob("*.npz"))
+
+
+def dump(out: Path, steps: int, precision: str) -> None:
+    """Replay every case known to the voxtai on sys.path; write its arrays to out/<case>.npz."""
+    from voxtai.sim.replay import load_case, replay
+    from voxtai.sim.worlds import TASK_NAMES
+
+    loaded = []
+    for path in cases():
+        task = str(np.load(path)["task"]) if "task" in np.load(path).files else "Walker-v0"
+        if task not in TASK_NAMES:
+            print(f"skipped {path.name}: this tree has no task {task}")
+            continue
+        case = load_case(path)
+        case.actions = case.actions[:steps]
+        loaded.append(case)
+    for case, ours in zip(loaded, replay(loaded, arch="cpu", precision=precision)):
+        arrays = {"pos": ours.pos, "vel": ours.vel, "reward": ours.reward}
+        if ours.obs is not None:
+            arrays["obs"] = ours.obs
+        arrays.update({f"pos_{name}": points for name, points in (ours.bodies or {}).items()})
+        np.savez(out / f"{case.name}.npz", **arrays)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--against", type=Path, help="the other tree (a worktree of the base commit)")
+    parser.add_argument("--steps", type=int, default=60)
+    parser.add_argument("--precision", default="f64", choices=("f64", "f32"))
+    parser.add_argument("--dump", type=Path, help=argparse.SUPPRESS)  # the child's job
+    args = parser.parse_args()
+    if args.dump:
+        dump(args.dump, args.steps, args.precision)
+        return 0
+    if args.against is None or not (args.against / "voxtai").is_dir():
+        print("error: --against must name a checkout of voxtai (a folder holding voxtai/)")
+        return 2
+    with tempfile.TemporaryDirectory() as tmp:
+        outs = {}
+        for label, tree in (("this tree", ROOT), ("base", args.against.resolve())):
+            out = Path(tmp) / label.replace(" ", "_")
+            out.mkdir()
+            env = dict(os.environ, PYTHONPATH=str(tree))
+            print(f"{label}: replaying from {tree}", flush=True)
+            subprocess.run([sys.executable, __file__, "--dump", str(out), "--steps", str(args.steps),
+                            "--precision", args.precision], env=env, check=True, cwd=tree)
+            outs[label] = out
+        ours, base = outs["this tree"], outs["base"]
+        compared = differ = 0
+        for path in sorted(base.glob("*.npz")):
+            mine = ours / path.name
+            if not mine.exists():
+                print(f"missing here: {path.stem}")
+                differ += 1
+                continue
+            a, b = np.load(mine), np.load(path)
+            for key in sorted(set(a.files) | set(b.files)):
+                compared += 1
+                if key not in a.files or key not in b.files or a[key].shape != b[key].shape \
+                        or a[key].tobytes() != b[key].tobytes():
+                    gap = np.abs(a[key] - b[key]).max() if key in a.files and key in b.files \
+                        and a[key].shape == b[key].shape else "shape"
+                    print(f"differs: {path.stem} {key} (max gap {gap})")
+                    differ += 1
+        cases_base = len(list(base.glob("*.npz")))
+        print(f"{compared - differ} of {compared} arrays identical ({cases_base} cases, {args.steps} steps, "
+              f"{args.precision})")
+        return 1 if differ else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
