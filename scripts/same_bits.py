@@ -2,7 +2,8 @@
 goes on on the next only when they are, so every kernel change is checked with this.
 
     git worktree add --detach /tmp/base <commit>
-    python scripts/same_bits.py --against /tmp/base [--steps 60] [--precision f64]
+    python scripts/same_bits.py --against /tmp/base [--steps 60] [--precision f64] [--only 'walker_*']
+    python scripts/same_bits.py --against . --compile quick --base-compile optimized  # the two compile modes
 
 Each tree replays, in its own Python process, the first `--steps` steps of EvoGym recordings on the
 CPU: three Walker-v0 references, the sine case of every fixed-terrain task and every recording of
@@ -13,6 +14,7 @@ tree does not know is listed as skipped. Exit status 1 when any array differs.""
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import os
 import subprocess
 import sys
@@ -25,18 +27,19 @@ ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "tests" / "data"
 
 
-def cases() -> list[Path]:
+def cases(only: list[str]) -> list[Path]:
     walker = [DATA / f"walker_{name}.npz" for name in ("biped_sine", "worm_random", "random1_3_sine")]
-    return walker + sorted((DATA / "tasks").glob("*_sine.npz")) + sorted((DATA / "objects").glob("*.npz"))
+    every = walker + sorted((DATA / "tasks").glob("*_sine.npz")) + sorted((DATA / "objects").glob("*.npz"))
+    return [p for p in every if not only or any(fnmatch.fnmatch(p.name, pattern) for pattern in only)]
 
 
-def dump(out: Path, steps: int, precision: str) -> None:
+def dump(out: Path, steps: int, precision: str, only: list[str]) -> None:
     """Replay every case known to the voxtai on sys.path; write its arrays to out/<case>.npz."""
     from voxtai.sim.replay import load_case, replay
     from voxtai.sim.worlds import TASK_NAMES
 
     loaded = []
-    for path in cases():
+    for path in cases(only):
         task = str(np.load(path)["task"]) if "task" in np.load(path).files else "Walker-v0"
         if task not in TASK_NAMES:
             print(f"skipped {path.name}: this tree has no task {task}")
@@ -57,23 +60,28 @@ def main() -> int:
     parser.add_argument("--against", type=Path, help="the other tree (a worktree of the base commit)")
     parser.add_argument("--steps", type=int, default=60)
     parser.add_argument("--precision", default="f64", choices=("f64", "f32"))
+    parser.add_argument("--only", action="append", default=[], help="case file names matching this glob only")
+    parser.add_argument("--compile", choices=("optimized", "quick"), help="this tree's compile mode "
+                        "($VOXTAI_COMPILE, voxtai.sim.backend.compile_mode; default: as set)")
+    parser.add_argument("--base-compile", choices=("optimized", "quick"), help="the base's compile mode")
     parser.add_argument("--dump", type=Path, help=argparse.SUPPRESS)  # the child's job
     args = parser.parse_args()
     if args.dump:
-        dump(args.dump, args.steps, args.precision)
+        dump(args.dump, args.steps, args.precision, args.only)
         return 0
     if args.against is None or not (args.against / "voxtai").is_dir():
         print("error: --against must name a checkout of voxtai (a folder holding voxtai/)")
         return 2
     with tempfile.TemporaryDirectory() as tmp:
         outs = {}
-        for label, tree in (("this tree", ROOT), ("base", args.against.resolve())):
+        for label, tree, mode in (("this tree", ROOT, args.compile), ("base", args.against.resolve(), args.base_compile)):
             out = Path(tmp) / label.replace(" ", "_")
             out.mkdir()
-            env = dict(os.environ, PYTHONPATH=str(tree))
-            print(f"{label}: replaying from {tree}", flush=True)
+            env = dict(os.environ, PYTHONPATH=str(tree), **({"VOXTAI_COMPILE": mode} if mode else {}))
+            print(f"{label}: replaying from {tree}{f' ({mode} compile)' if mode else ''}", flush=True)
             subprocess.run([sys.executable, __file__, "--dump", str(out), "--steps", str(args.steps),
-                            "--precision", args.precision], env=env, check=True, cwd=tree)
+                            "--precision", args.precision, *[a for p in args.only for a in ("--only", p)]],
+                           env=env, check=True, cwd=tree)
             outs[label] = out
         ours, base = outs["this tree"], outs["base"]
         compared = differ = 0

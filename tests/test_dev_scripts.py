@@ -77,3 +77,14 @@ def test_profile_kernel_finds_the_substep_loop(tmp_path):
     assert len(shares) == 3 and shares[0] > 50  # the loop over substeps holds most of the kernel's time
     annotated = (tmp_path / "annotated.txt").read_text().splitlines()
     assert sum(int(line.split()[0]) for line in annotated) > 0
+
+
+@pytest.mark.slow
+def test_the_quick_compile_the_suite_runs_on_gives_the_bits_of_the_optimized_one():
+    """conftest.py runs the suite on quick-compiled kernels (backend.compile_mode); a study runs on
+    optimized ones. Both must step the same bits: Walker-v0's ground, a fixed terrain, a world
+    with a second body."""
+    out = run_script("scripts/same_bits.py", "--against", ".", "--compile", "quick", "--base-compile", "optimized",
+                     "--steps", "30", "--only", "walker_biped_sine.npz", "--only", "upstepper_v0_biped_sine.npz",
+                     "--only", "pusher_v0_*")
+    assert re.search(r"^(\d+) of \1 arrays identical \(4 cases", out, re.M), out

@@ -85,6 +85,7 @@ def _same_outputs(a: Path, b: Path):
             assert x.files == y.files and all(np.array_equal(x[k], y[k]) for k in x.files), n
 
 
+@pytest.mark.usefixtures("kernel_cache")
 def test_killed_run_resumes_bit_exactly(tmp_path):
     config = tmp_path / "small.toml"
     config.write_text('experiment = "coopt"\nreps = 2\ngenerations = 16\nseed = 3\nepisode_steps = 30\n'

@@ -42,6 +42,7 @@ def same_run(a: Path, b: Path) -> None:
             assert (a / sub / n).read_bytes() == (b / sub / n).read_bytes(), n
 
 
+@pytest.mark.usefixtures("kernel_cache")
 def test_a_run_carried_to_more_generations_and_killed_midway_ends_as_one_asked_for_them(runs, tmp_path, capsys):
     long, short = runs
     out = tmp_path / "run"

@@ -229,6 +229,7 @@ def test_full_then_read_only_disk_ends_in_one_line_and_resumes_exactly(finished_
 
 # ---- Ctrl-C ----
 
+@pytest.mark.usefixtures("kernel_cache")
 def test_sigint_says_how_to_continue_and_the_run_resumes_exactly(tmp_path, capsys):
     longer = SMALL.replace(generations=40)  # long enough that the signal always lands mid-run
     Run.create(tmp_path / "whole", longer).run()

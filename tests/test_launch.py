@@ -13,6 +13,8 @@ from voxtai.evolve.config import RunConfig
 from voxtai.experiments.launch import (MANIFEST, LaunchOptions, finished, jobs_of, launch, read_manifest, split,
                                       write_manifest)
 
+pytestmark = pytest.mark.usefixtures("kernel_cache")  # workers are child processes
+
 CONFIG = RunConfig(reps=4, generations=4, seed=2, episode_steps=30, save_every=2, checkpoint_every=1)
 
 

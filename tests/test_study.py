@@ -183,6 +183,7 @@ def test_publish_refuses_what_it_cannot_copy(tiny_study, tmp_path):
 REPRO = Path(__file__).resolve().parent.parent / "results" / "repro"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (REPRO / "report.csv").exists(), reason="results/repro is committed once the study finishes")
 def test_the_committed_reproduction_study_replots_from_its_files_alone(tmp_path):
     result = CliRunner().invoke(app, ["plot", str(REPRO), "--out", str(tmp_path)])

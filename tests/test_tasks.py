@@ -1,5 +1,6 @@
 """The 18 fixed-terrain tasks against EvoGym 2.0.0's recordings (tests/data/tasks/REFERENCE.md):
-points and observations before half the chaos onset, final COM, episode length and ending."""
+points, observations and rewards before half the chaos onset (the first 120 steps at most here;
+the whole episodes under the slow marker), final COM, episode length and ending (slow)."""
 
 from pathlib import Path
 
@@ -7,46 +8,68 @@ import numpy as np
 import pytest
 
 from voxtai.errors import VoxtaiError
-from voxtai.sim.replay import load_case, parity, replay
+from voxtai.sim.replay import load_case, parity, replay, short_horizon
 from voxtai.sim.tasks import TASKS
 
+QUICK_STEPS = 120
 CASE_FILES = sorted((Path(__file__).parent / "data" / "tasks").glob("*.npz"))
 
 
-@pytest.fixture(scope="module")
-def task_replays():
+def replays(steps: int | None = None):
     cases = [load_case(p) for p in CASE_FILES]
+    if steps is not None:
+        for c in cases:
+            c.actions = c.actions[: min(steps, short_horizon(c.reference))]
     return cases, replay(cases)
 
 
-def test_every_fixed_terrain_task_is_replayed(task_replays):
+@pytest.fixture(scope="module")
+def short_replays():
+    return replays(QUICK_STEPS)
+
+
+@pytest.fixture(scope="module")
+def whole_replays():
+    return replays()
+
+
+def test_every_fixed_terrain_task_is_replayed():
     from voxtai.sim.worlds import load_world
 
-    cases, _ = task_replays
     fixed_terrain = [t for t in TASKS if not load_world(t).bodies and t != "BidirectionalWalker-v0"]
-    assert len(fixed_terrain) == 18 and sorted({c.task for c in cases}) == sorted(fixed_terrain)
+    tasks = {str(np.load(p)["task"]) for p in CASE_FILES}
+    assert len(fixed_terrain) == 18 and sorted(tasks) == sorted(fixed_terrain)
 
 
-def test_short_horizon_points_and_observations_within_1e6(task_replays):
-    for case, ours in zip(*task_replays):
+def check_before_chaos(cases, trajectories, least_steps: int) -> None:
+    """Points and observations within 1e-6, rewards within 1e-9, before half the chaos onset."""
+    for case, ours in zip(cases, trajectories):
         p = parity(case, ours)
+        assert p.horizon >= least_steps, case.name
         assert p.short_error <= 1e-6 and p.obs_error <= 1e-6, (case.name, p.short_error, p.obs_error)
         assert ours.obs.shape[1] == case.reference["obs"].shape[1], case.name
-
-
-def test_long_horizon_com_length_and_ending_on_every_case(task_replays):
-    misses = [c.name for c, t in zip(*task_replays) if not parity(c, t).long_ok]
-    assert not misses  # the criterion asks for 75 %; all 36 match today
-
-
-def test_task_rewards_follow_evogym_before_chaos(task_replays):
-    for case, ours in zip(*task_replays):
-        h = parity(case, ours).horizon
+        h = p.horizon
         np.testing.assert_allclose(ours.reward[:h], case.reference["reward"][:h], atol=1e-9, err_msg=case.name)
 
 
-def test_falls_and_goals_end_episodes_like_evogym(task_replays):
-    ended = {c.name: (t.steps, bool(t.done[-1])) for c, t in zip(*task_replays)}
+def test_points_observations_and_rewards_within_1e6_over_the_first_steps(short_replays):
+    check_before_chaos(*short_replays, least_steps=50)
+
+
+@pytest.mark.slow
+def test_points_observations_and_rewards_within_1e6_over_the_whole_short_horizon(whole_replays):
+    check_before_chaos(*whole_replays, least_steps=50)
+
+
+@pytest.mark.slow
+def test_long_horizon_com_length_and_ending_on_every_case(whole_replays):
+    misses = [c.name for c, t in zip(*whole_replays) if not parity(c, t).long_ok]
+    assert not misses  # the criterion asks for 75 %; all 36 match today
+
+
+@pytest.mark.slow
+def test_falls_and_goals_end_episodes_like_evogym(whole_replays):
+    ended = {c.name: (t.steps, bool(t.done[-1])) for c, t in zip(*whole_replays)}
     assert ended["gapjumper_v0_random31b_random"] == (114, True)  # fell between platforms
     assert ended["upstepper_v0_biped_sine"] == (272, True)  # turned over
     assert ended["climber_v0_biped_sine"] == (400, False)  # the time limit truncates

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from voxtai.bench import bench_bodies, sine_schedule
@@ -61,6 +62,7 @@ for value in (1e12, -1e12, 3e9, float("inf"), float("nan")):
 """
 
 
+@pytest.mark.usefixtures("kernel_cache")
 def test_a_point_run_off_to_huge_or_non_finite_coordinates_reads_nothing_outside_the_terrain():
     """Cell and ground index ranges of a box at 1e12, inf or NaN: no integer overflow, so no read
     outside the terrain tables (this crashed the process before) and no effect on other robots.

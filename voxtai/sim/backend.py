@@ -60,8 +60,25 @@ _current: Backend | None = None
 
 
 def cache_dir() -> Path:
+    """Taichi's offline cache; quick-compiled kernels apart (compile_mode), so that a run of the
+    default mode never loads one."""
     root = os.environ.get("VOXTAI_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "voxtai")
-    return Path(root) / "taichi"
+    return Path(root) / ("taichi" if compile_mode() == "optimized" else "taichi-quick")
+
+
+COMPILE_MODES = ("optimized", "quick")
+
+
+def compile_mode() -> str:
+    """$VOXTAI_COMPILE: `optimized` (default) runs Taichi's own IR passes before LLVM's; `quick`
+    skips them. Compiling one variant of the step kernel takes about 93 CPU seconds optimized and
+    4 quick, and the kernel then runs about 12 % slower (Walker-v0, batch 1024, on the README's
+    VM, 2026-12-20), with the same bits (scripts/same_bits.py). Quick suits short jobs and the
+    test suite; a study should keep the default."""
+    mode = os.environ.get("VOXTAI_COMPILE", "optimized")
+    if mode not in COMPILE_MODES:
+        raise VoxtaiError(f"VOXTAI_COMPILE={mode!r} is not a compile mode; choose one of {', '.join(COMPILE_MODES)}")
+    return mode
 
 
 def use_backend(arch: str = "cpu", precision: str = "f64") -> Backend:
@@ -93,6 +110,7 @@ def use_backend(arch: str = "cpu", precision: str = "f64") -> Backend:
             offline_cache_file_path=str(cache_dir()),
             log_level=ti.WARN,
             fast_math=False,  # fidelity: no reassociation, no approximate division or sqrt
+            advanced_optimization=compile_mode() == "optimized",
         )
     if ti.lang.impl.current_cfg().arch != TAICHI_ARCHES[arch]():  # Taichi falls back to the CPU silently
         raise VoxtaiError(f"Taichi could not start on {arch} on this machine")

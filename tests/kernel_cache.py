@@ -1,0 +1,35 @@
+"""Compile the kernels the suite's child processes use, in a process of its own, so that they are on
+disk before any test starts one (conftest.py runs this once per session).
+
+Taichi writes its offline cache when a process ends, not when it compiles; without this every
+child process of a cold session (the CLI runs killed mid-way, the worker processes, Ray's workers,
+the crash probes) compiled the same kernels again, tens of seconds each on a 2-core machine. With
+a warm cache this takes a few seconds."""
+
+import sys
+import tempfile
+from pathlib import Path
+
+import torch
+
+
+def main() -> None:
+    from voxtai.bench import bench_bodies, sine_schedule
+    from voxtai.evolve.config import RunConfig
+    from voxtai.runs.runner import Run
+    from voxtai.sim.simulator import BatchSim
+
+    # Both launch paths (the calling thread for small batches, Taichi's pool for large ones: threads.py)
+    # of the Walker-v0 ground and of the general terrain.
+    for task, fast in (("Walker-v0", True), ("Walker-v0", False), ("Balancer-v0", True)):
+        for size in (1, 512):
+            sim = BatchSim(bench_bodies(size), task=task, fast_ground=fast)
+            sim.step(sine_schedule(sim, 0))
+            sim.reset(torch.zeros(size, dtype=torch.bool))
+    with tempfile.TemporaryDirectory() as tmp:  # an evolution's own path, as the CLI runs it
+        Run.create(Path(tmp) / "run", RunConfig(reps=2, generations=1, episode_steps=30, save_every=1,
+                                                checkpoint_every=1)).run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
