@@ -98,7 +98,8 @@ def _count_verdict(k: int, total: int, tested: bool) -> str:
 
 
 def _pair(mod, glob) -> str:
-    return f"{_num(float(np.mean(mod)))} vs {_num(float(np.mean(glob)))}"
+    """Both means, "-" for a group with no values (no successful mutation in a short run)."""
+    return " vs ".join(_num(float(np.mean(x)) if len(x) else float("nan")) for x in (mod, glob))
 
 
 def _n(mod, glob) -> str:
