@@ -70,3 +70,13 @@ def test_cli_errors_are_one_line_without_traceback(tmp_path):
     assert result.exit_code == 1 and "no such case file" in result.output
     result = CliRunner().invoke(app, ["bench", "--arch", "tpu", "--batch", "2"])
     assert result.exit_code == 1 and "unknown arch" in result.output
+
+
+def test_an_unknown_compile_mode_is_one_line(monkeypatch):
+    from voxtai.sim.backend import compile_mode
+
+    monkeypatch.setenv("VOXTAI_COMPILE", "fast")
+    with pytest.raises(VoxtaiError, match="VOXTAI_COMPILE='fast' is not a compile mode; choose one of optimized, quick"):
+        compile_mode()
+    monkeypatch.setenv("VOXTAI_COMPILE", "optimized")
+    assert compile_mode() == "optimized"
