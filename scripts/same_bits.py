@@ -1,8 +1,8 @@
 """Are this tree's CPU trajectories the same bits as another commit's? A study started on one commit
 goes on on the next only when they are, so every kernel change is checked with this.
 
-    git worktree add --detach /tmp/base <commit>
-    python scripts/same_bits.py --against /tmp/base [--steps 60] [--precision f64] [--only 'walker_*']
+    git worktree add --detach ../voxtai-base <commit>
+    python scripts/same_bits.py --against ../voxtai-base [--steps 60] [--precision f64] [--only 'walker_*']
     python scripts/same_bits.py --against . --compile quick --base-compile optimized  # the two compile modes
 
 Each tree replays, in its own Python process, the first `--steps` steps of EvoGym recordings on the
@@ -23,6 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+# voxtai.sim.backend.COMPILE_MODES, written out: the child that replays the base tree runs this file
+# against a voxtai that may predate them.
+COMPILE_MODES = ("optimized", "quick")
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "tests" / "data"
 
@@ -40,7 +43,8 @@ def dump(out: Path, steps: int, precision: str, only: list[str]) -> None:
 
     loaded = []
     for path in cases(only):
-        task = str(np.load(path)["task"]) if "task" in np.load(path).files else "Walker-v0"
+        arrays = np.load(path)
+        task = str(arrays["task"]) if "task" in arrays.files else "Walker-v0"
         if task not in TASK_NAMES:
             print(f"skipped {path.name}: this tree has no task {task}")
             continue
@@ -61,9 +65,9 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=60)
     parser.add_argument("--precision", default="f64", choices=("f64", "f32"))
     parser.add_argument("--only", action="append", default=[], help="case file names matching this glob only")
-    parser.add_argument("--compile", choices=("optimized", "quick"), help="this tree's compile mode "
+    parser.add_argument("--compile", choices=COMPILE_MODES, help="this tree's compile mode "
                         "($VOXTAI_COMPILE, voxtai.sim.backend.compile_mode; default: as set)")
-    parser.add_argument("--base-compile", choices=("optimized", "quick"), help="the base's compile mode")
+    parser.add_argument("--base-compile", choices=COMPILE_MODES, help="the base's compile mode")
     parser.add_argument("--dump", type=Path, help=argparse.SUPPRESS)  # the child's job
     args = parser.parse_args()
     if args.dump:
@@ -94,12 +98,15 @@ def main() -> int:
             a, b = np.load(mine), np.load(path)
             for key in sorted(set(a.files) | set(b.files)):
                 compared += 1
-                if key not in a.files or key not in b.files or a[key].shape != b[key].shape \
-                        or a[key].tobytes() != b[key].tobytes():
-                    gap = np.abs(a[key] - b[key]).max() if key in a.files and key in b.files \
-                        and a[key].shape == b[key].shape else "shape"
-                    print(f"differs: {path.stem} {key} (max gap {gap})")
-                    differ += 1
+                if key not in a.files or key not in b.files:
+                    print(f"differs: {path.stem} {key} (in one tree only)")
+                elif a[key].shape != b[key].shape:
+                    print(f"differs: {path.stem} {key} (shapes {a[key].shape} and {b[key].shape})")
+                elif a[key].tobytes() != b[key].tobytes():
+                    print(f"differs: {path.stem} {key} (max gap {np.abs(a[key] - b[key]).max()})")
+                else:
+                    continue
+                differ += 1
         cases_base = len(list(base.glob("*.npz")))
         print(f"{compared - differ} of {compared} arrays identical ({cases_base} cases, {args.steps} steps, "
               f"{args.precision})")

@@ -10,8 +10,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-import torch
-
 
 def main() -> None:
     from voxtai.bench import bench_bodies, sine_schedule
@@ -20,12 +18,12 @@ def main() -> None:
     from voxtai.sim.simulator import BatchSim
 
     # Both launch paths (the calling thread for small batches, Taichi's pool for large ones: threads.py)
-    # of the Walker-v0 ground and of the general terrain.
-    for task, fast in (("Walker-v0", True), ("Walker-v0", False), ("Balancer-v0", True)):
+    # of the Walker-v0 ground and of the general terrain (Balancer-v0's, the kernel Walker-v0 without
+    # its fast ground runs too).
+    for task in ("Walker-v0", "Balancer-v0"):
         for size in (1, 512):
-            sim = BatchSim(bench_bodies(size), task=task, fast_ground=fast)
+            sim = BatchSim(bench_bodies(size), task=task)
             sim.step(sine_schedule(sim, 0))
-            sim.reset(torch.zeros(size, dtype=torch.bool))
     with tempfile.TemporaryDirectory() as tmp:  # an evolution's own path, as the CLI runs it
         Run.create(Path(tmp) / "run", RunConfig(reps=2, generations=1, episode_steps=30, save_every=1,
                                                 checkpoint_every=1)).run()

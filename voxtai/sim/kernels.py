@@ -646,10 +646,10 @@ LOCAL_ORDER = ("rigid", "surface", "LO2", "HI2", "hits", "FX", "pair_bits", "can
 
 @ti.kernel
 def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.template(), serial: ti.template(),
-            threads: ti.template(), max_points: ti.template(), max_edges: ti.template(), max_voxels: ti.template(), walker: ti.template(),
-            scene: ti.template(), spilled: ti.template(), actions: arr, state: arr, status: arr, metrics: arr,
-            counts: arr, edges: arr, edge_params: arr, voxels: arr, ter_geom: arr, ter_flags: arr, ter_cells: arr,
-            reals: arr, ints: arr, box: arr):
+            threads: ti.template(), max_points: ti.template(), max_edges: ti.template(), max_voxels: ti.template(),
+            walker: ti.template(), scene: ti.template(), spilled: ti.template(), actions: arr, state: arr,
+            status: arr, metrics: arr, counts: arr, edges: arr, edge_params: arr, voxels: arr, ter_geom: arr,
+            ter_flags: arr, ter_cells: arr, reals: arr, ints: arr, box: arr):
     """Advance every unfinished robot by up to n_steps env steps with its held `actions`
     (advance_entry); `spilled` keeps each entry's working state in the flat global scratch arrays
     `reals` (B x 18 rows of max(2 NP, NE)), `ints` (B x 6 rows of max(4 NV, 2 NP, NE)) and `box`
