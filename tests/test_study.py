@@ -153,13 +153,22 @@ def test_a_study_whose_generations_grew_carries_its_runs_on_and_redoes_a_stale_t
                      .replace("generations = [1, 2]", "generations = [1, 3]"))
     result = CliRunner().invoke(app, ["study", "--config", str(grown), "--out", str(study)])
     assert result.exit_code == 0, result.output
-    assert "coopt-modular: carried from 2 to 3 generations" in result.output and "computing it again" in result.output
+    assert "coopt-modular: carried from 2 to 3 generations" in result.output
+    said = " ".join(result.output.split())  # rich wraps long lines
+    assert "making it again, keeping the 8 sources it holds" in said  # generation 1's and the fixed runs'
     assert result.output.count("finished earlier, skipped") == 4
     for run in ("coopt-modular", "coopt-global"):
         rows = (study / run / "fitness.csv").read_text().splitlines()
         assert len(rows) == 1 + 2 * 4 and rows[:7] == (out / run / "fitness.csv").read_text().splitlines(), run
     table = (study / "transfer" / "transfer.csv").read_text()
     assert ",3,modular," in table and ",2,modular," not in table
+    before = (out / "transfer" / "transfer.csv").read_text().replace(f"{out}/", "").splitlines()
+    kept = [line for line in before if ",1,modular," in line or ",1,global," in line]  # fixed runs: generation 1
+    assert len(kept) == 8 * 2 and set(kept) <= set(table.replace(f"{study}/", "").splitlines())
+    reseeded = tmp_path / "reseeded.toml"
+    reseeded.write_text(grown.read_text().replace("generations = [1, 3]", "generations = [1, 3]\nseed = 5"))
+    result = CliRunner().invoke(app, ["study", "--config", str(reseeded), "--out", str(study)])
+    assert result.exit_code == 0 and "keeping the 0 sources it holds" in " ".join(result.output.split())
     shrunk = tmp_path / "shrunk.toml"
     shrunk.write_text(TINY.replace("[coopt]\nreps = 2\ngenerations = 2", "[coopt]\nreps = 2\ngenerations = 1")
                       .replace("generations = [1, 2]", "generations = [1]"))

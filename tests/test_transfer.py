@@ -8,7 +8,8 @@ from voxtai.evolve.mutation import mutate_body
 from voxtai.runs.runner import Run
 from voxtai.errors import VoxtaiError
 from voxtai.experiments import transfer
-from voxtai.experiments.transfer import load_sources, neighbours, summary, transfer_study, transfer_table, write_rows
+from voxtai.experiments.transfer import (load_sources, neighbours, rows_by_source, summary, transfer_study, transfer_table,
+                                        write_rows)
 
 SMALL = dict(reps=2, generations=2, episode_steps=40, save_every=1, checkpoint_every=1)
 
@@ -93,6 +94,26 @@ def test_a_killed_transfer_table_resumes_from_its_finished_slices(runs, tmp_path
     transfer_table(sources, [1], 2, (0, 1), 4, table, progress=lambda done, total: calls.append(done))
     assert calls == [3.0, 4.0]  # only the two unfinished slices ran
     assert table.read_text() == whole.read_text() and not slices.exists()
+
+
+def test_a_table_made_again_evaluates_only_the_sources_an_earlier_table_lacks(runs, tmp_path, monkeypatch):
+    """What a study does when a run grew: the rows of a source the earlier table holds at the same
+    index are kept, and the table is byte for byte the one made from scratch."""
+    sources = load_sources(runs / "coopt", [1, 2]) + load_sources(runs / "fixed")
+    whole = tmp_path / "whole.csv"
+    transfer_table(sources, [1, 2], 2, (0, 1), 3, whole)
+    earlier = rows_by_source(whole)
+    del earlier[(str(sources[2].run), sources[2].rep, sources[2].generation)]  # kept, evaluated, kept
+    evaluated = []
+    real = transfer.evaluate
+    monkeypatch.setattr(transfer, "evaluate", lambda batch, config: evaluated.append(len(batch)) or real(batch, config))
+    again = tmp_path / "again.csv"
+    transfer_table(sources, [1, 2], 2, (0, 1), 3, again, previous=earlier)
+    assert again.read_bytes() == whole.read_bytes()
+    assert len(sources) == 6 and sum(evaluated) == 1 * 2 * 2 * (1 + transfer.ONE_SHOT_CHILDREN)
+    evaluated.clear()
+    transfer_table(sources, [1, 2], 2, (0, 1), 4, tmp_path / "reseeded.csv", previous=rows_by_source(whole))
+    assert sum(evaluated) == 6 * 2 * 2 * (1 + transfer.ONE_SHOT_CHILDREN)  # other neighbours drawn: nothing kept
 
 
 def test_cli_transfer_and_errors(runs, tmp_path):

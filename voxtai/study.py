@@ -12,7 +12,6 @@ generations grew carries its runs on from where they ended.
 
 from __future__ import annotations
 
-import csv
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -177,48 +176,70 @@ def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, annou
 
 def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path, where: Path, options,
             announce: Callable[[str], None]) -> dict:
-    """The transfer study, the figures and the report of one group of runs, in `where`."""
+    """The transfer study, the figures and the report of one group of runs, in `where`. A table made
+    for other sources or settings (a run carried to more generations, other generations sampled,
+    another seed) is made again, keeping the rows of every source it already holds as they would
+    be computed now (transfer.kept_rows): the table a fresh study gives, without evaluating them twice."""
     from voxtai.experiments.launch import launch, run_transfer_job, split_transfer
-    from voxtai.experiments.transfer import merge_parts
+    from voxtai.experiments.transfer import merge_parts, write_rows
 
     table = where / "transfer" / "transfer.csv"
+    previous = where / "transfer" / "previous.csv"  # the table being made again, until the new one is whole
     t = transfer or {}
     coopt = [out / n for n, c in runs if c.experiment == "coopt"]
     fixed = [out / n for n, c in runs if c.experiment == "fixed" and len(c.bodies) == 1]
     groups = [([g for r in group for g in _run_dirs(r)], generations)
               for group, generations in ((coopt, t.get("generations") or None), (fixed, None))]
-    if transfer and table.exists() and _sources_of_table(table, out) != _sources_of_plan(groups, out):
-        announce(f"transfer: {table} holds other sources than the study's runs now give (a run carried to more "
-                 f"generations, or other generations sampled); computing it again")
-        for name in ("coopt", "fixed"):
-            shutil.rmtree(where / "transfer" / name, ignore_errors=True)
-        table.unlink()
+    if transfer and table.exists():
+        held, kept, current = _held_rows(table, groups, t, out)
+        if not current:
+            announce(f"transfer: {table} was made for other sources or settings (a run carried to more "
+                     f"generations, other generations sampled, another seed); making it again, keeping the "
+                     f"{kept} sources it holds as they are computed now")
+            write_rows(previous, [r for rows in held.values() for r in rows])
+            for name in ("coopt", "fixed"):
+                shutil.rmtree(where / "transfer" / name, ignore_errors=True)
+            table.unlink()
     if transfer and not table.exists():
         parts = []
         for (group_dirs, generations), name in zip(groups, ("coopt", "fixed")):
             if group_dirs:
                 jobs = split_transfer(group_dirs, generations, t["distances"], t["neighbours"], (0, 1), t["seed"],
-                                      where / "transfer" / name, options.reps_per_job, options.workers)
+                                      where / "transfer" / name, options.reps_per_job, options.workers,
+                                      previous if previous.exists() else None)
                 announce(f"transfer ({name}): {len(jobs)} job(s) for {len(group_dirs)} run(s)")
                 report = slice_announcer(f"transfer ({name})", announce)
                 parts += launch(jobs, options, fn=run_transfer_job, monitor=_sources_monitor(report),
                                 run_local=lambda job: run_transfer_job(job, progress=report))
         merge_parts([Path(p) for p in parts], table)
+        previous.unlink(missing_ok=True)
     return plot_results([where], where / "figures", where)
 
 
-def _sources_of_table(table: Path, out: Path) -> set[tuple[str, int, int]]:
-    """(run, repetition, generation) of every source a transfer table holds, the run named by its
-    place in the study (tables name runs by path, published ones relative to the study)."""
-    with open(table, newline="") as f:
-        return {(_within(Path(r["run"]), out), int(r["rep"]), int(r["generation"])) for r in csv.DictReader(f)}
+def _held_rows(table: Path, groups: list[tuple[list[Path], list[int] | None]], t: dict, out: Path):
+    """A study's table read back: its rows by source, each run renamed to the path this study's
+    jobs write for it (tables name runs by path, published ones relative to the study, and a copied
+    study's by where it was: a run is matched by its trailing path; rows of runs no longer in the
+    study dropped, kept_rows checks the rest); how many of the study's sources it holds as the study
+    computes them now; and whether that is all it holds and all the study has."""
+    from voxtai.experiments.transfer import kept_rows, load_sources, rows_by_source
 
-
-def _sources_of_plan(groups: list[tuple[list[Path], list[int] | None]], out: Path) -> set[tuple[str, int, int]]:
-    from voxtai.experiments.transfer import load_sources
-
-    return {(_within(s.run, out), s.rep, s.generation)
-            for dirs, generations in groups for d in dirs for s in load_sources(d, generations)}
+    path_of = {Path(_within(d, out)).parts: str(d) for dirs, _ in groups for d in dirs}
+    longest_first = sorted(path_of, key=len, reverse=True)
+    written = rows_by_source(table)
+    held = {}
+    for (run, rep, generation), rows in written.items():
+        parts = Path(run).parts  # a run is known by its place in the study, wherever the study was then
+        name = next((n for n in longest_first if parts[-len(n):] == n), None)
+        if name:
+            held[(path_of[name], rep, generation)] = [{**r, "run": path_of[name]} for r in rows]
+    planned = kept = 0
+    for dirs, generations in groups:
+        sources = [s for d in dirs for s in load_sources(d, generations)]
+        planned += len(sources)
+        kept += sum(kept_rows(held, src, i, t["distances"], t["neighbours"], (0, 1), t["seed"]) is not None
+                    for i, src in enumerate(sources))
+    return held, kept, kept == planned == len(written)
 
 
 def _within(run: Path, out: Path) -> str:

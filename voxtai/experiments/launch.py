@@ -325,19 +325,21 @@ class TransferJob:
     seed: int
     first: int
     last: int
+    previous: str | None = None  # an earlier table whose still valid rows are kept (transfer.kept_rows)
 
 
 def run_transfer_job(job: TransferJob, progress: Callable[[float, int], None] | None = None) -> str:
     """Evaluate the slice (idempotent: an existing part file is kept, and a killed job keeps the
     slices of its part it finished)."""
-    from voxtai.experiments.transfer import load_sources, transfer_table
+    from voxtai.experiments.transfer import load_sources, rows_by_source, transfer_table
 
     out = Path(job.out)
     if out.exists():
         return job.out
     sources = [s for run in job.runs for s in load_sources(Path(run), job.generations)]
     transfer_table(sources[job.first:job.last], job.distances, job.neighbours, job.shots, job.seed, out,
-                   first_index=job.first, progress=progress)
+                   first_index=job.first, progress=progress,
+                   previous=rows_by_source(Path(job.previous)) if job.previous else None)
     return job.out
 
 
@@ -352,12 +354,14 @@ def sources_done(job: TransferJob) -> int:
 
 
 def split_transfer(runs: list[Path], generations, distances, neighbours, shots, seed, out: Path,
-                   sources_per_job: int | None, parts: int = 1) -> list[TransferJob]:
-    """Jobs of `sources_per_job` sources each, or else `parts` jobs of about equal size."""
+                   sources_per_job: int | None, parts: int = 1, previous: Path | None = None) -> list[TransferJob]:
+    """Jobs of `sources_per_job` sources each, or else `parts` jobs of about equal size; each keeps
+    the valid rows of the table `previous` when given."""
     from voxtai.experiments.transfer import load_sources
 
     n = sum(len(load_sources(Path(r), generations)) for r in runs)
     size = sources_per_job or max(-(-n // parts), 1)
     return [TransferJob(str(out / "parts" / f"sources{a:04d}.csv"), [str(r) for r in runs], generations,
-                        list(distances), neighbours, tuple(shots), seed, a, min(a + size, n))
+                        list(distances), neighbours, tuple(shots), seed, a, min(a + size, n),
+                        str(previous) if previous else None)
             for a in range(0, n, size)]

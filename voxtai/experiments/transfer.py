@@ -39,6 +39,7 @@ MAX_NEIGHBOURS = 10_000  # per source and distance
 
 CSV_HEADER = ["run", "rep", "generation", "controller", "source_body", "distance", "neighbour",
               "neighbour_body", "f_original", "f_zero", "f_one", "rel_zero", "rel_one"]
+SourceRows = dict[tuple[str, int, int], list[dict]]  # a table's rows by (run, repetition, generation)
 
 
 @dataclass
@@ -125,6 +126,15 @@ def _relative(f: float, f_orig: float) -> float:
     return (f - f_orig) / f_orig if f_orig > 0 else float("nan")
 
 
+def _draw(src: Source, seed: int, index: int, distance: int, count: int, one_shot: bool):
+    """The neighbours of source number `index` at `distance`, and the generator of their one-shot
+    mutants (None without one-shot): everything random about a source is drawn from its index."""
+    seq = np.random.SeedSequence([seed, index, distance])
+    rng = np.random.default_rng(seq)
+    trng = torch.Generator().manual_seed(int(seq.generate_state(1)[0])) if one_shot else None
+    return neighbours(src.body, distance, count, rng, src.config.body_mutation), trng
+
+
 def transfer_study(sources: list[Source], distances: list[int], count: int = 20, shots=(0, 1),
                    seed: int = 0, max_batch: int = MAX_BATCH, arch: str | None = None,
                    progress: Callable[[int, int], None] | None = None, first_index: int = 0) -> list[dict]:
@@ -136,11 +146,8 @@ def transfer_study(sources: list[Source], distances: list[int], count: int = 20,
     trials: list[Trial] = []
     for s, src in enumerate(sources):
         for d in distances:
-            seq = np.random.SeedSequence([seed, first_index + s, d])
-            rng = np.random.default_rng(seq)
-            trng = torch.Generator().manual_seed(int(seq.generate_state(1)[0])) if one_shot else None
-            for k, nb in enumerate(neighbours(src.body, d, count, rng, src.config.body_mutation)):
-                trials.append(Trial(s, d, k, nb, trng))
+            found, trng = _draw(src, seed, first_index + s, d, count, one_shot)
+            trials += [Trial(s, d, k, nb, trng) for k, nb in enumerate(found)]
     # Group by the episode settings that must be shared inside one batch.
     def key(trial: Trial):
         c = sources[trial.source].config
@@ -193,11 +200,13 @@ def slice_dir(path: Path) -> Path:
 
 def transfer_table(sources: list[Source], distances: list[int], count: int, shots, seed: int, path: Path,
                    first_index: int = 0, arch: str | None = None,
-                   progress: Callable[[float, int], None] | None = None) -> None:
+                   progress: Callable[[float, int], None] | None = None, previous: SourceRows | None = None) -> None:
     """transfer_study's rows of `sources` written to `path`, resumably. Every SLICE_SOURCES sources
     go to their own file in `path`.slices/ as they finish, a rerun keeps the finished ones, and
     `path` is their concatenation: rows do not depend on the slicing (each source draws from its
-    own index). `progress(sources done, sources)` as the slices' batches finish."""
+    own index). A source whose rows `previous` (an earlier table's, rows_by_source) holds as
+    kept_rows checks them is not evaluated again. `progress(sources done, sources)` as the slices'
+    batches finish."""
     path = Path(path)
     if not sources:
         write_rows(path, [])
@@ -216,13 +225,62 @@ def transfer_table(sources: list[Source], distances: list[int], count: int, shot
         b = min(a + SLICE_SOURCES, len(sources))
         part = slices / f"sources{first_index + a:05d}-{first_index + b:05d}.csv"
         if not part.exists():
-            report = (lambda done, total, a=a, b=b: progress(a + (b - a) * done / total, len(sources))) \
-                if progress else None
-            write_rows(part, transfer_study(sources[a:b], distances, count, shots, seed, arch=arch,
-                                            progress=report, first_index=first_index + a))
+            report = (lambda done, a=a: progress(a + done, len(sources))) if progress else None
+            write_rows(part, _kept_or_computed(sources[a:b], first_index + a, distances, count, shots, seed, arch,
+                                               previous or {}, report))
         parts.append(part)
     merge_parts(parts, path)
     shutil.rmtree(slices)
+
+
+def _kept_or_computed(sources: list[Source], first_index: int, distances, count: int, shots, seed: int, arch,
+                      previous: SourceRows, progress: Callable[[float], None] | None) -> list[dict]:
+    """transfer_study's rows of `sources`: the kept rows of each source that has them, the others
+    evaluated a run of consecutive sources at a time. `progress(sources done)`."""
+    kept = [kept_rows(previous, src, first_index + i, distances, count, shots, seed) for i, src in enumerate(sources)]
+    rows: list[dict] = []
+    a = 0
+    while a < len(sources):
+        b = a + 1
+        while b < len(sources) and (kept[b] is None) == (kept[a] is None):
+            b += 1
+        if kept[a] is not None:
+            rows += [r for held in kept[a:b] for r in held]
+        else:
+            report = (lambda done, total, a=a, b=b: progress(a + (b - a) * done / total)) if progress else None
+            rows += transfer_study(sources[a:b], distances, count, shots, seed, arch=arch, progress=report,
+                                   first_index=first_index + a)
+        a = b
+    return rows
+
+
+
+def rows_by_source(path: Path) -> SourceRows:
+    """The rows of a transfer table by source, in table order, every value the text it was written as."""
+    rows: SourceRows = {}
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            rows.setdefault((r["run"], int(r["rep"]), int(r["generation"])), []).append(r)
+    return rows
+
+
+def kept_rows(previous: SourceRows, src: Source, index: int, distances, count: int, shots, seed: int) -> list[dict] | None:
+    """`previous`'s rows of `src` when they are the rows transfer_study computes for it as source
+    number `index` (a study that grew keeps the sources it had): the same source and stored
+    fitness, the neighbours this seed and index draw at every distance, in order, and the same
+    shots evaluated. None otherwise: another seed, index, distance list or neighbour count draws
+    other neighbours."""
+    rows = previous.get((str(src.run), src.rep, src.generation))
+    if rows is None:
+        return None
+    drawn = [(str(d), str(k), body_to_string(b)) for d in distances
+             for k, b in enumerate(_draw(src, seed, index, d, count, one_shot=False)[0])]
+    if [(r["distance"], r["neighbour"], r["neighbour_body"]) for r in rows] != drawn:
+        return None
+    if any(float(r["f_original"]) != src.fitness or (r["f_zero"] == "nan") != (0 not in shots)
+           or (r["f_one"] == "nan") != (1 not in shots) for r in rows):
+        return None
+    return rows
 
 
 def merge_parts(parts: list[Path], path: Path) -> None:
