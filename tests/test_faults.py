@@ -230,7 +230,8 @@ def test_full_then_read_only_disk_ends_in_one_line_and_resumes_exactly(finished_
 # ---- Ctrl-C ----
 
 @pytest.mark.usefixtures("kernel_cache")
-def test_sigint_says_how_to_continue_and_the_run_resumes_exactly(tmp_path, capsys):
+@pytest.mark.parametrize("sent, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_stop_signal_says_how_to_continue_and_the_run_resumes_exactly(tmp_path, capsys, sent, code):
     longer = SMALL.replace(generations=40)  # long enough that the signal always lands mid-run
     Run.create(tmp_path / "whole", longer).run()
     config = tmp_path / "small.toml"
@@ -241,11 +242,11 @@ def test_sigint_says_how_to_continue_and_the_run_resumes_exactly(tmp_path, capsy
     deadline = time.time() + 120
     while time.time() < deadline and not (out / checkpoint.NAME).exists():
         time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sent)
     _, err = proc.communicate(timeout=120)
     if proc.returncode == 0:
         pytest.skip("the run finished before it could be interrupted")
-    assert proc.returncode == 130 and "--resume --out" in err and "Traceback" not in err, err
+    assert proc.returncode == code and "--resume --out" in err and "Traceback" not in err, err
     code, output = cli(capsys, "coopt", "--resume", "--out", out)
     assert code in (0, None), output
     for name in ("fitness.csv", "genealogy.csv"):

@@ -2,12 +2,13 @@
 
 Bad input ends in one line on stderr and exit code 1 (usage errors: Click's exit code 2); an
 unexpected exception too, with a hint to rerun with --debug for its traceback; Ctrl-C says how to
-continue and exits 130.
+continue and exits 130, and SIGTERM (kill, a batch system's time limit) the same with exit code 143.
 """
 
 from __future__ import annotations
 
 import functools
+import signal
 import sys
 import time
 from pathlib import Path
@@ -40,6 +41,14 @@ def _say_error(message: str) -> None:
     Console(stderr=True, soft_wrap=True).print(Text.assemble(("error: ", "bold red"), message), highlight=False)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is so that it stops the way Ctrl-C does."""
+
+
+def _terminate(signum, frame):
+    raise Terminated
+
+
 def one_line_errors(fn):
     """Every failure of a command as one line and exit code 1 instead of a traceback."""
 
@@ -51,10 +60,11 @@ def one_line_errors(fn):
             raise
         except VoxtaiError as exc:
             _say_error(str(exc))
-        except KeyboardInterrupt:
-            _say_error("interrupted. A run keeps its last checkpoint: continue it with the same command and "
+        except KeyboardInterrupt as exc:
+            stop = "terminated" if isinstance(exc, Terminated) else "interrupted"
+            _say_error(f"{stop}. A run keeps its last checkpoint: continue it with the same command and "
                        "--resume --out DIR (voxtai study: the same command again)")
-            raise typer.Exit(130)
+            raise typer.Exit(143 if isinstance(exc, Terminated) else 130)
         except OSError as exc:
             where = f"{exc.filename}: " if exc.filename else ""
             _say_error(f"{where}{exc.strerror or exc}")
@@ -786,6 +796,7 @@ _flags_without_a_type()
 
 
 def main(argv: Optional[List[str]] = None):
+    signal.signal(signal.SIGTERM, _terminate)
     args = list(sys.argv[1:] if argv is None else argv)
     if "--debug" in args:  # accepted anywhere, handled by the top-level callback
         args = ["--debug"] + [a for a in args if a != "--debug"]
