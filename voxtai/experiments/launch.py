@@ -355,12 +355,13 @@ def sources_done(job: TransferJob) -> int:
 
 def split_transfer(runs: list[Path], generations, distances, neighbours, shots, seed, out: Path,
                    sources_per_job: int | None, parts: int = 1, previous: Path | None = None) -> list[TransferJob]:
-    """Jobs of `sources_per_job` sources each, or else `parts` jobs of about equal size; each keeps
-    the valid rows of the table `previous` when given."""
-    from voxtai.experiments.transfer import load_sources
+    """Jobs of `sources_per_job` sources each; else one job, or for `parts` > 1 workers jobs of one
+    slice (transfer.SLICE_SOURCES) each, taken by the workers as they come free, so that the work
+    spreads evenly when sources differ in cost or an earlier table's rows are kept (`previous`)."""
+    from voxtai.experiments.transfer import SLICE_SOURCES, load_sources
 
     n = sum(len(load_sources(Path(r), generations)) for r in runs)
-    size = sources_per_job or max(-(-n // parts), 1)
+    size = sources_per_job or (max(n, 1) if parts <= 1 else SLICE_SOURCES)
     return [TransferJob(str(out / "parts" / f"sources{a:04d}.csv"), [str(r) for r in runs], generations,
                         list(distances), neighbours, tuple(shots), seed, a, min(a + size, n),
                         str(previous) if previous else None)
