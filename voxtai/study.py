@@ -178,8 +178,9 @@ def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path,
             announce: Callable[[str], None]) -> dict:
     """The transfer study, the figures and the report of one group of runs, in `where`. A table made
     for other sources or settings (a run carried to more generations, other generations sampled,
-    another seed) is made again, keeping the rows of every source it already holds as they would
-    be computed now (transfer.kept_rows): the table a fresh study gives, without evaluating them twice."""
+    another seed) is made again, keeping the rows of every source it already holds with the same
+    neighbours (transfer.kept_rows): the table a fresh study gives on the machine that made the
+    earlier one, without evaluating those sources twice."""
     from voxtai.experiments.launch import launch, run_transfer_job, split_transfer
     from voxtai.experiments.transfer import merge_parts, write_rows
 

@@ -269,7 +269,9 @@ def kept_rows(previous: SourceRows, src: Source, index: int, distances, count: i
     number `index` (a study that grew keeps the sources it had): the same source and stored
     fitness, the neighbours this seed and index draw at every distance, in order, and the same
     shots evaluated. None otherwise: another seed, index, distance list or neighbour count draws
-    other neighbours."""
+    other neighbours. The fitness values are the earlier table's: the same bits as an evaluation
+    now on a machine of the same kind (episodes differ in the last bits from one CPU type to
+    another; see the README's "What is reproducible where")."""
     rows = previous.get((str(src.run), src.rep, src.generation))
     if rows is None:
         return None
