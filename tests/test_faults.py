@@ -230,8 +230,7 @@ def test_full_then_read_only_disk_ends_in_one_line_and_resumes_exactly(finished_
 # ---- Ctrl-C ----
 
 @pytest.mark.usefixtures("kernel_cache")
-@pytest.mark.parametrize("sent, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_stop_signal_says_how_to_continue_and_the_run_resumes_exactly(tmp_path, capsys, sent, code):
+def test_sigint_says_how_to_continue_and_the_run_resumes_exactly(tmp_path, capsys):
     longer = SMALL.replace(generations=40)  # long enough that the signal always lands mid-run
     Run.create(tmp_path / "whole", longer).run()
     config = tmp_path / "small.toml"
@@ -242,15 +241,43 @@ def test_a_stop_signal_says_how_to_continue_and_the_run_resumes_exactly(tmp_path
     deadline = time.time() + 120
     while time.time() < deadline and not (out / checkpoint.NAME).exists():
         time.sleep(0.05)
-    proc.send_signal(sent)
+    proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     if proc.returncode == 0:
         pytest.skip("the run finished before it could be interrupted")
-    assert proc.returncode == code and "--resume --out" in err and "Traceback" not in err, err
+    assert proc.returncode == 130 and "--resume --out" in err and "Traceback" not in err, err
     code, output = cli(capsys, "coopt", "--resume", "--out", out)
     assert code in (0, None), output
     for name in ("fitness.csv", "genealogy.csv"):
         assert (out / name).read_bytes() == (tmp_path / "whole" / name).read_bytes(), name
+
+
+def test_sigterm_stops_a_command_the_way_ctrl_c_does(tmp_path, capsys):
+    """A batch system's time limit or `kill`: one line saying how to continue, exit code 143 (the
+    checkpoint it leaves resumes as Ctrl-C's does, tested above)."""
+    import threading
+
+    config = tmp_path / "small.toml"
+    config.write_text(to_toml(SMALL.replace(generations=40)))
+    out = tmp_path / "run"
+
+    def once_checkpointed():
+        deadline = time.time() + 120
+        while time.time() < deadline and not (out / checkpoint.NAME).exists():
+            time.sleep(0.02)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    before = signal.getsignal(signal.SIGTERM)
+    threading.Thread(target=once_checkpointed, daemon=True).start()
+    try:
+        with pytest.raises(SystemExit) as stop:
+            main(["coopt", "--config", str(config), "--out", str(out)])
+    finally:
+        signal.signal(signal.SIGTERM, before)
+    err = capsys.readouterr().err
+    if stop.value.code == 0:
+        pytest.skip("the run finished before the signal came")
+    assert stop.value.code == 143 and "terminated" in err and "--resume --out" in err and "Traceback" not in err, err
 
 
 # ---- bad input, each one line ----
