@@ -135,3 +135,18 @@ def test_multi_value_options_expand():
         "transfer", "r", "--distance", "1", "--distance", "2", "--distance", "3", "--out", "x"]
     assert expand_multi_value(["bench", "--precision", "f64", "f32", "--batch", "8"]) == [
         "bench", "--precision", "f64", "--precision", "f32", "--batch", "8"]
+
+
+def test_a_runs_champions_reproduce_their_logged_fitness_on_the_machine_that_ran_it(runs, monkeypatch, capsys):
+    import re
+    import runpy
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "scripts" / "champions_here.py"
+    monkeypatch.setattr("sys.argv", ["champions_here.py", str(runs / "coopt"), "--born-by", "1"])
+    with pytest.raises(SystemExit) as done:
+        runpy.run_path(str(script), run_name="__main__")
+    said = capsys.readouterr().out
+    counts = re.findall(r"champions born (?:by|after) generation 1: (\d+) of (\d+) reproduce", said)
+    assert done.value.code == 0 and all(a == b for a, b in counts), said
+    assert sum(int(b) for _, b in counts) == 2 * 3, said  # 2 repetitions x generations 0, 1 and 2
