@@ -155,7 +155,7 @@ def test_a_study_whose_generations_grew_carries_its_runs_on_and_redoes_a_stale_t
     assert result.exit_code == 0, result.output
     assert "coopt-modular: carried from 2 to 3 generations" in result.output
     said = " ".join(result.output.split())  # rich wraps long lines
-    assert "making it again, keeping the 8 sources it holds" in said  # generation 1's and the fixed runs'
+    assert "making it again, keeping the rows of the 8 sources it holds" in said  # generation 1's and the fixed runs'
     assert result.output.count("finished earlier, skipped") == 4
     for run in ("coopt-modular", "coopt-global"):
         rows = (study / run / "fitness.csv").read_text().splitlines()
@@ -168,7 +168,7 @@ def test_a_study_whose_generations_grew_carries_its_runs_on_and_redoes_a_stale_t
     reseeded = tmp_path / "reseeded.toml"
     reseeded.write_text(grown.read_text().replace("generations = [1, 3]", "generations = [1, 3]\nseed = 5"))
     result = CliRunner().invoke(app, ["study", "--config", str(reseeded), "--out", str(study)])
-    assert result.exit_code == 0 and "keeping the 0 sources it holds" in " ".join(result.output.split())
+    assert result.exit_code == 0 and "keeping the rows of the 0 sources it holds" in " ".join(result.output.split())
     shrunk = tmp_path / "shrunk.toml"
     shrunk.write_text(TINY.replace("[coopt]\nreps = 2\ngenerations = 2", "[coopt]\nreps = 2\ngenerations = 1")
                       .replace("generations = [1, 2]", "generations = [1]"))

@@ -196,7 +196,7 @@ def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path,
         if not current:
             announce(f"transfer: {table} was made for other sources or settings (a run carried to more "
                      f"generations, other generations sampled, another seed); making it again, keeping the "
-                     f"{kept} sources it holds as they are computed now")
+                     f"rows of the {kept} sources it holds with the same neighbours")
             write_rows(previous, [r for rows in held.values() for r in rows])
             for name in ("coopt", "fixed"):
                 shutil.rmtree(where / "transfer" / name, ignore_errors=True)

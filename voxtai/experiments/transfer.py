@@ -254,7 +254,6 @@ def _kept_or_computed(sources: list[Source], first_index: int, distances, count:
     return rows
 
 
-
 def rows_by_source(path: Path) -> SourceRows:
     """The rows of a transfer table by source, in table order, every value the text it was written as."""
     rows: SourceRows = {}
@@ -270,8 +269,8 @@ def kept_rows(previous: SourceRows, src: Source, index: int, distances, count: i
     fitness, the neighbours this seed and index draw at every distance, in order, and the same
     shots evaluated. None otherwise: another seed, index, distance list or neighbour count draws
     other neighbours. The fitness values are the earlier table's: the same bits as an evaluation
-    now on a machine of the same kind (episodes differ in the last bits from one CPU type to
-    another; see the README's "What is reproducible where")."""
+    now on a machine of the kind that made it (episodes differ in their last bits from one CPU
+    type to another: the README's "Bad input, faults and what is guaranteed")."""
     rows = previous.get((str(src.run), src.rep, src.generation))
     if rows is None:
         return None
