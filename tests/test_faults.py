@@ -229,55 +229,56 @@ def test_full_then_read_only_disk_ends_in_one_line_and_resumes_exactly(finished_
 
 # ---- Ctrl-C ----
 
-@pytest.mark.usefixtures("kernel_cache")
-def test_sigint_says_how_to_continue_and_the_run_resumes_exactly(tmp_path, capsys):
-    longer = SMALL.replace(generations=40)  # long enough that the signal always lands mid-run
-    Run.create(tmp_path / "whole", longer).run()
-    config = tmp_path / "small.toml"
-    config.write_text(to_toml(longer))
-    out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "voxtai", "coopt", "--config", str(config), "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
-    while time.time() < deadline and not (out / checkpoint.NAME).exists():
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    if proc.returncode == 0:
-        pytest.skip("the run finished before it could be interrupted")
-    assert proc.returncode == 130 and "--resume --out" in err and "Traceback" not in err, err
-    code, output = cli(capsys, "coopt", "--resume", "--out", out)
-    assert code in (0, None), output
-    for name in ("fitness.csv", "genealogy.csv"):
-        assert (out / name).read_bytes() == (tmp_path / "whole" / name).read_bytes(), name
+STOPPED = SMALL.replace(generations=10)  # the signal comes at its first checkpoint (generation 2), mid-run
 
 
-def test_sigterm_stops_a_command_the_way_ctrl_c_does(tmp_path, capsys):
-    """A batch system's time limit or `kill`: one line saying how to continue, exit code 143 (the
-    checkpoint it leaves resumes as Ctrl-C's does, tested above)."""
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """STOPPED run to its end."""
+    whole = tmp_path_factory.mktemp("uninterrupted") / "run"
+    Run.create(whole, STOPPED).run()
+    return whole
+
+
+@pytest.mark.parametrize("sent, code, word", [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")])
+def test_a_stop_signal_says_how_to_continue_and_the_run_resumes_exactly(uninterrupted, tmp_path, capsys, sent, code,
+                                                                         word):
+    """Ctrl-C, or SIGTERM (kill, a batch system's time limit): one line saying how to continue, and
+    the checkpoint left behind resumes to the files of the uninterrupted run. A thread sends the
+    signal to this process once the run has checkpointed, as a terminal or kill would."""
     import threading
 
     config = tmp_path / "small.toml"
-    config.write_text(to_toml(SMALL.replace(generations=40)))
+    config.write_text(to_toml(STOPPED))
     out = tmp_path / "run"
+    running = threading.Event()
+    running.set()
 
     def once_checkpointed():
         deadline = time.time() + 120
         while time.time() < deadline and not (out / checkpoint.NAME).exists():
             time.sleep(0.02)
-        os.kill(os.getpid(), signal.SIGTERM)
+        if running.is_set():
+            os.kill(os.getpid(), sent)
 
-    before = signal.getsignal(signal.SIGTERM)
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     threading.Thread(target=once_checkpointed, daemon=True).start()
     try:
         with pytest.raises(SystemExit) as stop:
             main(["coopt", "--config", str(config), "--out", str(out)])
     finally:
-        signal.signal(signal.SIGTERM, before)
+        running.clear()
+        for s, handler in handlers.items():
+            signal.signal(s, handler)
     err = capsys.readouterr().err
     if stop.value.code == 0:
         pytest.skip("the run finished before the signal came")
-    assert stop.value.code == 143 and "terminated" in err and "--resume --out" in err and "Traceback" not in err, err
+    assert stop.value.code == code and word in err and "--resume --out" in err and "Traceback" not in err, err
+    resumed, output = cli(capsys, "coopt", "--resume", "--out", out)
+    assert resumed in (0, None), output
+    for name in ("fitness.csv", "genealogy.csv"):
+        assert (out / name).read_bytes() == (uninterrupted / name).read_bytes(), name
 
 
 # ---- bad input, each one line ----

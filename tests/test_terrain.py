@@ -48,17 +48,18 @@ RUNAWAY = """
 import sys, torch
 from voxtai.bench import bench_bodies, sine_schedule
 from voxtai.sim.simulator import BatchSim
-task, fast = sys.argv[1], sys.argv[2] == "fast"
-for value in (1e12, -1e12, 3e9, float("inf"), float("nan")):
-    clean, hit = (BatchSim(bench_bodies(3), task=task, fast_ground=fast) for _ in range(2))
-    for sim in (clean, hit):
-        sim.step(sine_schedule(sim, 0))
-    hit.pos[1, 0, 0] = value  # one point of robot 1 runs off
-    for t in (1, 2):
+for case in sys.argv[1:]:
+    task, path = case.split(":")
+    for value in (1e12, -1e12, 3e9, float("inf"), float("nan")):
+        clean, hit = (BatchSim(bench_bodies(3), task=task, fast_ground=path == "fast") for _ in range(2))
         for sim in (clean, hit):
-            sim.step(sine_schedule(sim, t))
-    same = all(torch.equal(clean.state[:, r], hit.state[:, r]) for r in (0, 2))
-    print(value, "others unchanged" if same else "others changed", flush=True)
+            sim.step(sine_schedule(sim, 0))
+        hit.pos[1, 0, 0] = value  # one point of robot 1 runs off
+        for t in (1, 2):
+            for sim in (clean, hit):
+                sim.step(sine_schedule(sim, t))
+        same = all(torch.equal(clean.state[:, r], hit.state[:, r]) for r in (0, 2))
+        print(case, value, "others unchanged" if same else "others changed", flush=True)
 """
 
 
@@ -66,10 +67,9 @@ for value in (1e12, -1e12, 3e9, float("inf"), float("nan")):
 def test_a_point_run_off_to_huge_or_non_finite_coordinates_reads_nothing_outside_the_terrain():
     """Cell and ground index ranges of a box at 1e12, inf or NaN: no integer overflow, so no read
     outside the terrain tables (this crashed the process before) and no effect on other robots.
-    A child process, so that a crash is a failed assertion."""
-    for task, path in (("Balancer-v0", "general"), ("Walker-v0", "fast"), ("Walker-v0", "general")):
-        out = subprocess.run([sys.executable, "-c", RUNAWAY, task, path], capture_output=True, text=True,
-                             timeout=300)
-        assert out.returncode == 0, (task, path, out.returncode, out.stdout, out.stderr[-500:])
-        lines = out.stdout.strip().splitlines()
-        assert len(lines) == 5 and all(l.endswith("others unchanged") for l in lines), (task, path, lines)
+    A child process (one for the three cases), so that a crash is a failed assertion."""
+    cases = ["Balancer-v0:general", "Walker-v0:fast", "Walker-v0:general"]
+    out = subprocess.run([sys.executable, "-c", RUNAWAY, *cases], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, (out.returncode, out.stdout, out.stderr[-500:])
+    lines = out.stdout.strip().splitlines()
+    assert len(lines) == 3 * 5 and all(l.endswith("others unchanged") for l in lines), lines
