@@ -203,3 +203,15 @@ def test_the_committed_reproduction_study_replots_from_its_files_alone(tmp_path)
     assert {"fig3_coopt.png", "fig4_gaits.png", "fig6_fixed.png", "fig8_transfer_fixed.png"} <= committed
     assert committed <= {p.name for p in tmp_path.glob("*.png")}
     assert not list(REPRO.rglob("checkpoint*")) and not list(REPRO.rglob("genealogy.csv"))
+
+
+def test_the_time_left_of_a_transfer_is_not_fooled_by_slices_kept_from_an_earlier_table(monkeypatch):
+    from voxtai import study
+
+    clock = iter([0.0, 0.0, 0.0, 600.0, 1200.0])  # three kept slices at once, then 10 minutes a slice
+    monkeypatch.setattr(study.time, "monotonic", lambda: next(clock))
+    said = []
+    report = study.slice_announcer("transfer (coopt)", said.append)
+    for done in (8, 16, 24, 32, 40):
+        report(done, 48)
+    assert said[-1].endswith("transfer (coopt): 40/48 sources, about 10 min left"), said

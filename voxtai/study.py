@@ -266,7 +266,8 @@ def _sources_monitor(report: Callable[[float, int], None]) -> Callable[[list], N
 
 def slice_announcer(label: str, announce: Callable[[str], None]) -> Callable[[float, int], None]:
     """A transfer progress callback that announces every finished slice of sources, with the time
-    left once one slice has been timed in this process (a long table is silent otherwise)."""
+    left once one slice has been timed in this process (a long table is silent otherwise). The
+    rate is the newer half of the reports': slices kept from an earlier table come at once, first."""
     timed: list[tuple[float, float]] = []
 
     def report(done: float, total: int) -> None:
@@ -275,8 +276,8 @@ def slice_announcer(label: str, announce: Callable[[str], None]) -> Callable[[fl
         timed.append((time.monotonic(), done))
         left = ""
         if len(timed) > 1:
-            (t0, d0), (t1, d1) = timed[0], timed[-1]
-            left = f", about {(total - done) * (t1 - t0) / (d1 - d0) / 60:.0f} min left"
+            (t0, d0), (t1, d1) = timed[min(len(timed) // 2, len(timed) - 2)], timed[-1]
+            left = f", about {(total - done) * (t1 - t0) / max(d1 - d0, 1) / 60:.0f} min left"
         announce(f"{time.strftime('%H:%M:%S')} {label}: {int(done)}/{total} sources{left}")
 
     return report
