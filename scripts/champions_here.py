@@ -12,25 +12,23 @@ from __future__ import annotations
 
 import argparse
 import collections
-import csv
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from voxtai.experiments.transfer import load_sources, saved_generations, transfer_study
-from voxtai.files import PACKED_SUFFIXES, packed_log
+from voxtai.analysis.results import _csv_rows  # plain or packed, the header checked
+from voxtai.files import packed_log
 
 
 def birth_generations(run: Path) -> dict[tuple[int, int], int]:
     """(repetition, individual id) -> the generation it was born in."""
-    born: dict[tuple[int, int], int] = {}
     log = run / "genealogy.csv"
     path = log if log.exists() else packed_log(log)  # a published run's is compressed
-    packer = PACKED_SUFFIXES.get(path.suffix)
-    with (packer.open(path, "rt", newline="") if packer else open(path, newline="")) as f:
-        for row in csv.DictReader(f):
-            born.setdefault((int(row["rep"]), int(row["id"])), int(row["gen"]))
+    born: dict[tuple[int, int], int] = {}
+    for _, row in _csv_rows(path, ("rep", "gen", "id"), "genealogy log"):
+        born.setdefault((int(row["rep"]), int(row["id"])), int(row["gen"]))
     return born
 
 
@@ -54,7 +52,7 @@ def main() -> int:
         same, total = tally[(early, True)], tally[(early, True)] + tally[(early, False)]
         if total:
             print(f"{args.run}: champions {label}: {same} of {total} reproduce their logged fitness bit for bit")
-    return 0 if all(not n for (_, same), n in tally.items() if not same) else 1
+    return 1 if any(n for (_, same), n in tally.items() if not same) else 0
 
 
 if __name__ == "__main__":

@@ -61,10 +61,10 @@ def one_line_errors(fn):
         except VoxtaiError as exc:
             _say_error(str(exc))
         except KeyboardInterrupt as exc:
-            stop = "terminated" if isinstance(exc, Terminated) else "interrupted"
-            _say_error(f"{stop}. A run keeps its last checkpoint: continue it with the same command and "
-                       "--resume --out DIR (voxtai study: the same command again)")
-            raise typer.Exit(143 if isinstance(exc, Terminated) else 130)
+            terminated = isinstance(exc, Terminated)
+            _say_error(f"{'terminated' if terminated else 'interrupted'}. A run keeps its last checkpoint: continue "
+                       "it with the same command and --resume --out DIR (voxtai study: the same command again)")
+            raise typer.Exit(143 if terminated else 130)
         except OSError as exc:
             where = f"{exc.filename}: " if exc.filename else ""
             _say_error(f"{where}{exc.strerror or exc}")
