@@ -55,18 +55,64 @@ def test_default_init_bounds_and_seeding():
 
 def test_zero_weights_give_ratio_1_1():
     arch = Architecture("modular")
-    policy = Policy.of(arch, torch.zeros(2, arch.n_params, dtype=torch.float64))
-    act = policy.actions(torch.rand(2, 25, 208, dtype=torch.float64), torch.zeros(2, 25, dtype=torch.long), 7)
-    assert torch.equal(act, torch.full((2, 7), 1.1, dtype=torch.float64))
+    out = Policy.of(arch, torch.zeros(2, arch.n_params, dtype=torch.float64))(torch.rand(2, 25, 208, dtype=torch.float64))
+    assert torch.equal(0.6 + out, torch.full((2, 25, 1), 1.1, dtype=torch.float64))
 
 
 def test_global_outputs_at_non_actuator_cells_are_dropped():
     arch = Architecture("global")
     genome = torch.zeros(1, arch.n_params, dtype=torch.float64)
     genome[0, -25:] = torch.arange(25, dtype=torch.float64)  # b2: output z = cell index
-    cells = torch.tensor([[3, 7, 24] + [0] * 22])
-    act = Policy.of(arch, genome).actions(torch.zeros(1, 208, dtype=torch.float64), cells, 3)
-    assert torch.allclose(act[0], 0.6 + torch.sigmoid(torch.tensor([3.0, 7.0, 24.0], dtype=torch.float64)))
+    table = torch.zeros((26, 8), dtype=torch.float64)
+    rows = torch.arange(26, dtype=torch.int32).view(1, 1, 26)
+    cells = torch.tensor([[3, 7, 24]], dtype=torch.int32)
+    act = Policy.of(arch, genome).actions(table, rows, torch.tensor([3], dtype=torch.int32), cells,
+                                          torch.zeros((1, 1, 1), dtype=torch.float64), 3)
+    assert torch.allclose(act[0], 0.6 + torch.sigmoid(torch.tensor([3.0, 7.0, 24.0], dtype=torch.float64)),
+                          rtol=0, atol=5e-16)  # an ulp of the action either way
+
+
+def _sigmoid(z: list[float]) -> list[float]:
+    """fmath's sigmoid, run on its own."""
+    import taichi as ti
+
+    from voxtai.sim import fmath
+
+    @ti.kernel
+    def apply(z: ti.types.ndarray(), out: ti.types.ndarray()):
+        for i in range(z.shape[0]):
+            out[i] = fmath.sigmoid(z[i])
+
+    out = np.zeros(len(z))
+    apply(np.array(z), out)
+    return out.tolist()
+
+
+@pytest.mark.parametrize("kind", ["modular", "global"])
+def test_the_forward_pass_is_its_stated_order_of_operations(kind):
+    """Each sum from +0 in index order, each product and sum rounded once, the bias last, zero
+    inputs skipped (which must change no bit): written out in Python floats, the same bits."""
+    arch = Architecture(kind)
+    genome = init_genomes(arch, 1, torch.Generator().manual_seed(8))
+    x = torch.rand(1, 1, 208, dtype=torch.float64, generator=torch.Generator().manual_seed(9))
+    x[x < 0.6] = 0.0  # a sparse row, as observations are
+    x[..., 201:] = 0.0
+    ours = Policy.of(arch, genome)(x)[0, 0].tolist()
+    w1, b1, w2, b2 = (t[0].tolist() for t in arch.layers(genome))
+    row = x[0, 0].tolist()
+    hidden = []
+    for j in range(arch.hidden):
+        acc = 0.0
+        for k in range(arch.inputs):
+            acc = acc + row[k] * w1[j][k]
+        hidden.append(max(acc + b1[j], 0.0))
+    z = []
+    for o in range(arch.outputs):
+        acc = 0.0
+        for j in range(arch.hidden):
+            acc = acc + hidden[j] * w2[o][j]
+        z.append(acc + b2[o])
+    assert ours == _sigmoid(z)
 
 
 def test_bad_genomes_are_named():
@@ -88,25 +134,29 @@ def test_policy_is_batch_invariant_bit_for_bit():
         assert torch.equal(Policy.of(arch, genomes[i:i + 1])(x[i:i + 1])[0], full[i])
 
 
-def test_bridge_buckets_match_full_rows():
+@pytest.mark.parametrize("kind", ["modular", "global"])
+def test_the_bridge_acts_as_the_dense_observation_says_bit_for_bit(kind):
     from voxtai.sim.body import named_body
     from voxtai.control.bridge import Bridge
     from voxtai.evolve.mutation import random_body
-    from voxtai.control.observations import cell_features, modular_observation, time_input
+    from voxtai.control.observations import cell_features, global_observation, modular_observation, time_input
     from voxtai.sim.simulator import BatchSim
 
     rng = np.random.default_rng(0)
     bodies = [named_body("block"), random_body(rng), named_body("worm"), random_body(rng)]
     sim = BatchSim(bodies)
     sim.step(torch.full((4, sim.max_actuators), 1.3, dtype=torch.float64), 8)
-    arch = Architecture("modular")
+    arch = Architecture(kind)
     genomes = init_genomes(arch, 4, torch.Generator().manual_seed(9))
     bridge = Bridge(sim, arch, genomes)
-    assert sorted(size for _, size, *_ in bridge.groups) == [8, 16, 25]  # small, worm (10), block (25)
     act, _ = bridge()
     layout = bridge.layout
-    full = Policy.of(arch, genomes).actions(
-        modular_observation(cell_features(sim, layout), time_input(sim), layout), layout.actuator_cells,
-        sim.max_actuators)
+    blocks, clock = cell_features(sim, layout), time_input(sim)
+    if kind == "modular":
+        dense = Policy.of(arch, genomes)(modular_observation(blocks, clock, layout))[..., 0]
+    else:
+        out = Policy.of(arch, genomes)(global_observation(blocks, clock, layout)[:, None])[:, 0]
+        dense = torch.gather(out, 1, layout.actuator_cells)
     for r, n in enumerate(sim.n_actuators):
-        assert torch.allclose(act[r, :n], full[r, :n], rtol=0, atol=1e-14)
+        assert torch.equal(act[r, :n], 0.6 + dense[r, :n])
+        assert torch.all(act[r, n:] == 1.0)  # padding

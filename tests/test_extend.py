@@ -62,7 +62,7 @@ def test_a_run_carried_to_more_generations_and_killed_midway_ends_as_one_asked_f
     assert code in (0, None), output
     same_run(out, long)
     config, history = load_config_history(out / "config.toml")
-    assert config == LONG and [(e.from_generations, e.to_generations) for e in history] == [(5, 16)]
+    assert config == LONG and [(e.from_generations, e.to_generations) for e in history.extensions] == [(5, 16)]
     # the 5-generation end is kept: its final populations and its last genomes (off the save_every grid)
     kept = out / "extended" / "gen00005"
     assert sorted(p.name for p in (kept / "final").iterdir()) == ["rep000.npz", "rep001.npz"]

@@ -7,8 +7,8 @@ Target length ratio = 0.6 + sigmoid(z), in (0.6, 1.6).
 
 Genomes are flat vectors in PyTorch's `parameters_to_vector` order: W1 (32 x 201, [out, in]), b1,
 W2 (k x 32), b2. A population is a (B, n_params) tensor, one genome per robot, and `Policy` runs
-all of it in one batched matmul per layer; modular rows are padded to the box's cell count and
-degenerate matrix dimensions to 8, so a robot's actions do not depend on the batch it is in.
+all of it in one launch of the forward kernel (forward.py), whose fixed order of operations gives
+the same bits on every machine and whatever else is in the batch.
 """
 
 from __future__ import annotations
@@ -18,12 +18,18 @@ from dataclasses import dataclass
 
 import torch
 
+from voxtai.control import forward
+from voxtai.control.observations import CELL_FEATURES, INPUTS
 from voxtai.errors import VoxtaiError
-from voxtai.control.observations import INPUTS, row_width
+from voxtai.sim.backend import PRECISIONS, current_backend, use_backend
+from voxtai.sim.threads import serial_pays
 
 HIDDEN = 32
 KINDS = ("modular", "global")
 ACTION_OFFSET = 0.6
+# One input row's forward pass on one CPU core, at the least (about 100 non-zero inputs times 32
+# hidden units); it decides which launches are too small for the thread pool (threads.py).
+FORWARD_ROW_CPU_S = {torch.float64: 1.5e-6, torch.float32: 1.0e-6}
 
 
 @dataclass(frozen=True)
@@ -96,54 +102,59 @@ def to_module(arch: Architecture, genome: torch.Tensor) -> torch.nn.Sequential:
     return net
 
 
-# Below this many rows or outputs, BLAS takes matrix-vector paths whose rounding depends on the
-# batch size (measured with MKL); padding both to at least 8 makes every robot's result the same
-# whatever else is in the batch.
-MIN_BLAS_DIM = 8
+def _backend_for(dtype: torch.dtype):
+    """The running Taichi backend, in the precision of `dtype` (the CPU's if none runs yet)."""
+    current = current_backend()
+    precision = next(name for name, d in PRECISIONS.items() if d == dtype)
+    return use_backend(current.arch if current else "cpu", precision)
 
 
 @dataclass
 class Policy:
-    """A population's weights, laid out once per episode for the batched forward pass."""
+    """A population's weights, laid out once per episode for the forward kernel (forward.py)."""
 
     arch: Architecture
-    w1t: torch.Tensor  # (B, 208, 32): rows past the inputs are zero (observations.row_width)
-    b1: torch.Tensor  # (B, 1, 32)
-    w2t: torch.Tensor  # (B, 32, max(outputs, 8)), zero columns past the outputs
-    b2: torch.Tensor  # (B, 1, max(outputs, 8))
+    w1t: torch.Tensor  # (B, inputs, hidden): W1 transposed, so that a thread reads one input's weights at once
+    b1: torch.Tensor  # (B, hidden)
+    w2t: torch.Tensor  # (B, hidden, outputs)
+    b2: torch.Tensor  # (B, outputs)
 
     @classmethod
     def of(cls, arch: Architecture, genomes: torch.Tensor) -> "Policy":
         w1, b1, w2, b2 = arch.layers(genomes)
-        w1t = torch.nn.functional.pad(w1.transpose(1, 2), (0, 0, 0, row_width(arch.inputs) - arch.inputs))
-        w1t = w1t.contiguous()
-        pad = max(arch.outputs, MIN_BLAS_DIM) - arch.outputs
-        w2t = torch.nn.functional.pad(w2.transpose(1, 2), (0, pad)).contiguous()
-        b2 = torch.nn.functional.pad(b2, (0, pad)).unsqueeze(1)
-        return cls(arch, w1t, b1.unsqueeze(1).contiguous(), w2t, b2)
+        return cls(arch, w1.transpose(1, 2).contiguous(), b1.contiguous(), w2.transpose(1, 2).contiguous(),
+                   b2.contiguous())
 
-    def subset(self, robots: torch.Tensor) -> "Policy":
-        """The weights of some robots only (a copy, made once per episode)."""
-        return Policy(self.arch, self.w1t[robots], self.b1[robots], self.w2t[robots], self.b2[robots])
+    def actions(self, table: torch.Tensor, rows: torch.Tensor, counts: torch.Tensor, cells: torch.Tensor,
+                world: torch.Tensor, n_actions: int, offset: float = ACTION_OFFSET) -> torch.Tensor:
+        """(B, n_actions) offset + sigmoid(output) for each robot's actuators in reading order (past
+        a robot's `counts`, 1.0): the inputs of row r are the table blocks rows[:, r] and then
+        world[:, r or 0] (forward.forward says how), cells (B, >= n_actions) the global
+        controller's output of each actuator."""
+        b = rows.shape[0]
+        out = torch.ones((b, n_actions), dtype=table.dtype, device=table.device)
+        backend = _backend_for(table.dtype)
+        rows_run = counts.sum() if self.arch.kind == "modular" else b
+        serial = serial_pays(float(rows_run) * FORWARD_ROW_CPU_S[table.dtype], backend.arch)
+        forward.forward(self.arch.kind == "modular", self.arch.hidden, serial, offset, table, rows, counts, cells,
+                        world, self.w1t, self.b1, self.w2t, self.b2, out)
+        return out
 
     def __call__(self, inputs: torch.Tensor) -> torch.Tensor:
-        """sigmoid(MLP(inputs)) per robot: (B, rows, 208) -> (B, rows, outputs)."""
-        rows = inputs.shape[1]
-        if rows < MIN_BLAS_DIM:
-            inputs = torch.nn.functional.pad(inputs, (0, 0, 0, MIN_BLAS_DIM - rows))
-        hidden = torch.baddbmm(self.b1, inputs, self.w1t).relu_()
-        out = torch.baddbmm(self.b2, hidden, self.w2t).sigmoid_()
-        return out[:, :rows, : self.arch.outputs]
-
-    def actions(self, observation: torch.Tensor, actuator_cells: torch.Tensor | None, n_actions: int) -> torch.Tensor:
-        """(B, n_actions) target ratios, each robot's actuators in reading order (padding ignored).
-
-        observation: modular (B, rows, 208), one row per actuator; global (B, 208), whose outputs
-        are picked at `actuator_cells` (the modular controller does not need them).
-        """
+        """sigmoid(MLP(inputs)) per robot on dense rows (an observation as observations.py writes it):
+        (B, rows, width >= inputs) -> (B, rows, outputs)."""
+        b, n_rows, width = inputs.shape
+        blocks = forward.FIRST_WORLD_INPUT - 1 + CELL_FEATURES  # the 25 cell blocks and the time block
+        padded = torch.nn.functional.pad(inputs, (0, max(0, blocks - width)))
+        table = padded[..., :blocks].reshape(-1, CELL_FEATURES).contiguous()
+        rows = torch.arange(table.shape[0], dtype=torch.int32, device=inputs.device).view(b, n_rows, -1)
+        world = inputs[..., forward.FIRST_WORLD_INPUT:self.arch.inputs]
+        world = world.contiguous() if world.shape[-1] else torch.zeros((b, 1, 1), dtype=inputs.dtype)
         if self.arch.kind == "modular":
-            ratio = self(observation)[:, :n_actions, 0]  # row j = actuator j
-        else:
-            out = self(observation.unsqueeze(1))[:, 0, :]  # one output per cell
-            ratio = torch.gather(out, 1, actuator_cells[:, :n_actions])
-        return ACTION_OFFSET + ratio
+            counts = torch.full((b,), n_rows, dtype=torch.int32)
+            return self.actions(table, rows, counts, counts[:, None], world, n_rows, 0.0).unsqueeze(-1)
+        outputs = self.arch.outputs
+        cells = torch.arange(outputs, dtype=torch.int32).expand(b, -1).contiguous()
+        return torch.stack([self.actions(table, rows[:, r:r + 1].contiguous(), torch.full((b,), outputs, dtype=torch.int32),
+                                         cells, world[:, r:r + 1].contiguous() if world.shape[1] > 1 else world,
+                                         outputs, 0.0) for r in range(n_rows)], dim=1)

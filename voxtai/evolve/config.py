@@ -174,6 +174,7 @@ def read_toml(path: Path, what: str = "config") -> dict[str, Any]:
 
 
 EXTENDED = "extended"  # config.toml's record of a run's extensions, one [[extended]] table each
+MACHINE = "machine"  # and of the machines it computed on, one [[machine]] table each (runs/machine.py)
 
 
 @dataclass(frozen=True)
@@ -185,47 +186,97 @@ class Extension:
     at: str  # when, UTC, ISO 8601
 
 
-def _extensions(data: dict[str, Any], source: str) -> list[Extension]:
-    value = data.pop(EXTENDED, [])
-    want = {f.name: f.type for f in fields(Extension)}
+@dataclass(frozen=True)
+class MachineRecord:
+    """A machine that computed a run from `from_generation` on (until a later record's)."""
+
+    from_generation: int
+    arithmetic: int  # runs/machine.py: ARITHMETIC
+    cpu: str
+    architecture: str  # x86_64, aarch64, ...
+    isa: str  # the instruction sets libraries choose their code by
+    python: str
+    torch: str
+    taichi: str
+    numpy: str
+
+
+@dataclass
+class History:
+    """What config.toml records besides the configuration: extensions and machines, oldest first."""
+
+    extensions: list[Extension] = field(default_factory=list)
+    machines: list[MachineRecord] = field(default_factory=list)
+
+    def arithmetic_at(self, generation: int) -> int:
+        """The arithmetic generation `generation` was (or will be) computed in: the last record's
+        that covers it; 1 for a run from before runs recorded their machines."""
+        covering = [m for m in self.machines if m.from_generation <= generation]
+        return covering[-1].arithmetic if covering else 1
+
+    @property
+    def last_machine(self) -> MachineRecord | None:
+        return self.machines[-1] if self.machines else None
+
+
+def _tables(data: dict[str, Any], key: str, kind: type, source: str) -> list:
+    """config.toml's [[key]] tables as `kind` records, each field of its declared type."""
+    value = data.pop(key, [])
+    want = {f.name: f.type for f in fields(kind)}
     if not isinstance(value, list) or not all(isinstance(e, dict) and set(e) == set(want) for e in value):
-        raise VoxtaiError(f"{source}: [[{EXTENDED}]] entries need exactly {', '.join(want)}")
+        raise VoxtaiError(f"{source}: [[{key}]] entries need exactly {', '.join(want)}")
     out = []
     for e in value:
-        if not (isinstance(e["from_generations"], int) and isinstance(e["to_generations"], int)
-                and isinstance(e["at"], str) and 0 < e["from_generations"] < e["to_generations"]):
-            raise VoxtaiError(f"{source}: [[{EXTENDED}]] {e!r}: from_generations < to_generations, and a time")
-        out.append(Extension(**e))
+        for k, t in want.items():
+            if not (isinstance(e[k], int) and not isinstance(e[k], bool) if t == "int" else isinstance(e[k], str)):
+                raise VoxtaiError(f"{source}: [[{key}]] {e!r}: {k} must be {'an integer' if t == 'int' else 'a string'}")
+        out.append(kind(**e))
     return out
+
+
+def _history(data: dict[str, Any], source: str) -> History:
+    history = History(_tables(data, EXTENDED, Extension, source), _tables(data, MACHINE, MachineRecord, source))
+    for e in history.extensions:
+        if not 0 < e.from_generations < e.to_generations:
+            raise VoxtaiError(f"{source}: [[{EXTENDED}]] {e!r}: from_generations < to_generations, and a time")
+    if any(m.from_generation < 0 for m in history.machines):
+        raise VoxtaiError(f"{source}: [[{MACHINE}]] from_generation must be 0 or more")
+    return history
 
 
 def load_config(path: Path) -> RunConfig:
     return load_config_history(path)[0]
 
 
-def load_config_history(path: Path) -> tuple[RunConfig, list[Extension]]:
-    """A run's configuration and the extensions that brought it to its length."""
+def load_config_history(path: Path) -> tuple[RunConfig, History]:
+    """A run's configuration and its history (the extensions that brought it to its length, the
+    machines that computed it)."""
     data = read_toml(path)
-    history = _extensions(data, str(path))
+    history = _history(data, str(path))
     return from_dict(data, str(path)), history
 
 
-def to_toml(config: RunConfig, history: list[Extension] = ()) -> str:
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(v)
+
+
+def to_toml(config: RunConfig, history: History | None = None) -> str:
     lines = []
     for f in fields(RunConfig):
         v = getattr(config, f.name)
         if f.name == "task" and v == f.default:  # Walker-v0 runs keep their config.toml as it was
             continue
-        if isinstance(v, bool):
-            text = "true" if v else "false"
-        elif isinstance(v, str):
-            text = f'"{v}"'
-        elif isinstance(v, list):
-            text = "[" + ", ".join(f'"{x}"' for x in v) + "]"
-        else:
-            text = repr(v)
-        lines.append(f"{f.name} = {text}")
-    for e in history:
+        lines.append(f"{f.name} = {_toml_value(v)}")
+    history = history or History()
+    for e in history.extensions:
         lines += ["", f"[[{EXTENDED}]]", f"from_generations = {e.from_generations}",
                   f"to_generations = {e.to_generations}", f'at = "{e.at}"']
+    for m in history.machines:
+        lines += ["", f"[[{MACHINE}]]"] + [f"{f.name} = {_toml_value(getattr(m, f.name))}" for f in fields(m)]
     return "\n".join(lines) + "\n"

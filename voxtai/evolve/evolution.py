@@ -63,8 +63,9 @@ class Repetition:
 class Evolution:
     """The study's algorithm, independent of files (see `runner.py` for those)."""
 
-    def __init__(self, config: RunConfig):
+    def __init__(self, config: RunConfig, legacy_noise: Callable[[int], bool] = lambda generation: False):
         self.config = config
+        self.legacy_noise = legacy_noise  # generation -> its controller mutations drew torch.randn (noise.py)
         self.arch = task_architecture(config.controller, config.task)
         self.fixed_bodies = [load_body(b) for b in config.bodies]
         self.episode = EpisodeConfig(controller=config.controller, steps=config.episode_steps,
@@ -98,7 +99,8 @@ class Evolution:
                                    parent.genome, generation, parent.fitness))
         if brain_parents:
             stacked = torch.stack([children[i].genome for i in brain_parents])
-            mutated = mutate_controllers(stacked, rep.torch_rng, self.config.controller_sigma)
+            mutated = mutate_controllers(stacked, rep.torch_rng, self.config.controller_sigma,
+                                         self.legacy_noise(generation))
             for row, i in enumerate(brain_parents):
                 children[i].genome = mutated[row]
         return children + [self._newcomer(rep, generation) for _ in range(self.config.newcomers)]

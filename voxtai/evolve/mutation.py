@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from voxtai.evolve.noise import normal_noise
 from voxtai.sim.body import ACTUATORS, EMPTY, N_MATERIALS, is_connected
 
 MUTATION_RATE = 0.1
@@ -66,8 +67,9 @@ def random_body(rng: np.random.Generator, shape: tuple[int, int] = (5, 5)) -> np
 CONTROLLER_SIGMA = 0.1
 
 
-def mutate_controllers(genomes: torch.Tensor, generator: torch.Generator,
-                       sigma: float = CONTROLLER_SIGMA) -> torch.Tensor:
-    """theta + N(0, sigma^2) on every parameter (§5.4); one row per child."""
-    noise = torch.randn(genomes.shape, generator=generator, dtype=torch.float64)
+def mutate_controllers(genomes: torch.Tensor, generator: torch.Generator, sigma: float = CONTROLLER_SIGMA,
+                       legacy_noise: bool = False) -> torch.Tensor:
+    """theta + N(0, sigma^2) on every parameter (§5.4); one row per child (noise.py: `legacy_noise`
+    draws as arithmetic-1 runs did)."""
+    noise = normal_noise(tuple(genomes.shape), generator, legacy_noise)
     return genomes + (noise * sigma).to(genomes.dtype)

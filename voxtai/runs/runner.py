@@ -38,41 +38,14 @@ import numpy as np
 
 from voxtai.runs import checkpoint
 from voxtai.sim.backend import use_backend
-from voxtai.sim.body import body_to_string
-from voxtai.evolve.config import Extension, RunConfig, load_config, load_config_history, to_toml
+from voxtai.evolve.config import Extension, History, RunConfig, load_config_history, to_toml
 from voxtai.errors import VoxtaiError
 from voxtai.evolve.evolution import Evolution, Member, Repetition
 from voxtai.files import atomic_write, npz_bytes
 from voxtai.runs.lock import LOCK_NAME, DirectoryLock
+from voxtai.runs.logs import FITNESS_HEADER, GENEALOGY_HEADER, LOGS, fitness_rows, genealogy_rows, genome_name
+from voxtai.runs.machine import ARITHMETIC, ARITHMETICS, note_changes, same_machine, this_machine
 from voxtai.runs.rebuild import rebuild
-
-FITNESS_HEADER = ["rep", "gen", "best", "mean", "median"]
-GENEALOGY_HEADER = ["rep", "gen", "id", "parent", "mutation", "fitness", "parent_fitness", "survived",
-                    "body", "body_fitness"]
-LOGS = ("fitness.csv", "genealogy.csv")
-
-
-def _fmt(x: float) -> str:
-    return repr(float(x))
-
-
-def genealogy_rows(rep: Repetition, members: list[Member], survived: list[bool]) -> list[list]:
-    return [[rep.index, m.born, m.id, m.parent, m.kind, _fmt(m.fitness), _fmt(m.parent_fitness), int(s),
-             body_to_string(m.body) if m.body is not None else "",
-             ";".join(_fmt(x) for x in m.body_fitness)] for m, s in zip(members, survived)]
-
-
-def fitness_rows(generation: int, reps: list[Repetition]) -> list[list]:
-    rows = []
-    for rep in reps:
-        f = np.array([m.fitness for m in rep.members])
-        rows.append([rep.index, generation, _fmt(f.max()), _fmt(f.mean()), _fmt(np.median(f))])
-    return rows
-
-
-def genome_name(rep: int, generation: int) -> str:
-    return f"rep{rep:03d}_gen{generation:05d}.npz"
-
 
 def require_new_run_dir(out: Path) -> None:
     """A new run never writes into a directory that holds something already (a lock file aside)."""
@@ -83,15 +56,32 @@ def require_new_run_dir(out: Path) -> None:
                           f"or choose another --out")
 
 
+def check_arithmetic(out: Path, history: History, accept_new: bool) -> None:
+    """A run continues in the arithmetic it was computed in, or with `accept_new` (--new-arithmetic)
+    in this voxtai's, from its next generation on (runs/machine.py)."""
+    last = history.last_machine
+    made = last.arithmetic if last else 1
+    if made != ARITHMETIC and not accept_new:
+        raise VoxtaiError(f"{out}: computed in arithmetic {made} ({ARITHMETICS.get(made, 'unknown')}); this voxtai "
+                          f"computes arithmetic {ARITHMETIC}, so the run would go on on other bits than it began: "
+                          f"pass --new-arithmetic to continue it so (config.toml records from which generation)")
+
+
 class Run:
     """One run directory driven by an Evolution."""
 
-    def __init__(self, out: Path, config: RunConfig):
+    def __init__(self, out: Path, config: RunConfig, history: History | None = None):
         self.out = Path(out)
         self.config = config
-        self.evolution = Evolution(config)  # loads and checks the fixed bodies
+        self.history = history or History()
+        self.evolution = self._evolution(config)  # loads and checks the fixed bodies
         self.lock = DirectoryLock(self.out)
         self._resume_point: tuple[int, list[Repetition]] | None = None  # set by start()
+        self.new_arithmetic = False  # continue a run of another arithmetic in this one's (check_arithmetic)
+        self.notes: list[str] = []  # what start() found worth saying (a machine that can change the bits)
+
+    def _evolution(self, config: RunConfig) -> Evolution:
+        return Evolution(config, legacy_noise=lambda generation: self.history.arithmetic_at(generation) == 1)
 
     # ---- opening ----
     @classmethod
@@ -101,12 +91,12 @@ class Run:
         out = Path(out)
         require_new_run_dir(out)
         use_backend(config.arch, config.precision)  # e.g. arch = "cuda" on a machine without a GPU
-        run = cls(out, config)
+        run = cls(out, config, History(machines=[this_machine(0)]))
         existed = out.exists()
         run.lock.acquire()
         try:
             require_new_run_dir(out)  # again, now that no other writer can come between
-            atomic_write(out / "config.toml", to_toml(config).encode())
+            atomic_write(out / "config.toml", to_toml(config, run.history).encode())
             run._header_only()
         except BaseException:
             run._remove_partial_start(existed)
@@ -126,7 +116,7 @@ class Run:
         out = Path(out)
         if not (out / "config.toml").exists():
             raise VoxtaiError(f"{out}: not a voxtai run directory (no config.toml)")
-        return cls(out, load_config(out / "config.toml"))
+        return cls(out, *load_config_history(out / "config.toml"))
 
     @property
     def finished(self) -> bool:
@@ -175,16 +165,16 @@ class Run:
         longer = cfg.replace(generations=generations)
         with self._disk_errors(), self.lock:
             stored, history = load_config_history(self.out / "config.toml")
-            if stored != cfg:
+            if stored != cfg or history != self.history:
                 raise VoxtaiError(f"{self.out}: its config.toml changed while it was opened; run the command again")
             self._keep_end()
             # FINISHED goes before the new length is written: a kill in between leaves a run that
             # simply ends again where it was
             (self.out / "FINISHED").unlink(missing_ok=True)
             when = datetime.now(timezone.utc).isoformat(timespec="seconds")
-            atomic_write(self.out / "config.toml",
-                         to_toml(longer, [*history, Extension(cfg.generations, generations, when)]).encode())
-        self.config, self.evolution = longer, Evolution(longer)
+            history = History([*history.extensions, Extension(cfg.generations, generations, when)], history.machines)
+            atomic_write(self.out / "config.toml", to_toml(longer, history).encode())
+        self.config, self.history, self.evolution = longer, history, self._evolution(longer)
         return True
 
     def _keep_end(self) -> None:
@@ -270,10 +260,24 @@ class Run:
             with self._disk_errors():
                 self.lock.acquire()
                 if self._resume_point is None and not self.finished:
+                    check_arithmetic(self.out, self.history, self.new_arithmetic)
                     self._resume_point = self._restore()
+                    self._record_machine(self._resume_point[0] + 1)
         except BaseException:
             self.lock.release()
             raise
+
+    def _record_machine(self, from_generation: int) -> None:
+        """Append this machine to config.toml as the one computing from `from_generation` on, unless
+        the last record is of this machine (a resume where the run ran before records nothing, so
+        its files stay those of an unbroken run), noting what can change the bits."""
+        machine, last = this_machine(from_generation), self.history.last_machine
+        if last is not None and same_machine(last, machine):
+            return
+        note = note_changes(self.out, last, machine)
+        self.history = History(self.history.extensions, [*self.history.machines, machine])
+        atomic_write(self.out / "config.toml", to_toml(self.config, self.history).encode())
+        self.notes = [note] if note else []
 
     def run(self, progress: Callable[[dict], None] | None = None) -> None:
         """Evolve to the last generation, holding the directory's lock throughout."""
