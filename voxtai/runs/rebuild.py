@@ -14,17 +14,12 @@ from __future__ import annotations
 
 import csv
 import io
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from voxtai.errors import VoxtaiError
 from voxtai.evolve.evolution import Member, Repetition
 from voxtai.files import atomic_write, packed_log, unpack_log
-
-if TYPE_CHECKING:
-    from voxtai.runs.runner import Run
-
+from voxtai.runs.logs import FITNESS_HEADER, GENEALOGY_HEADER, fitness_rows, genealogy_rows, genome_name
 
 
 def _lines(data: bytes) -> list[bytes]:
@@ -44,12 +39,10 @@ def _same_arrays(path, data: bytes) -> bool:
         return a.files == b.files and all(np.array_equal(a[k], b[k]) for k in a.files)
 
 
-def rebuild(run: "Run") -> tuple[int, list[Repetition]]:
-    """(last generation, repetitions) replayed from the logs of `run`, or (-1, []) when they hold
+def rebuild(run) -> tuple[int, list[Repetition]]:
+    """(last generation, repetitions) replayed from the logs of `run` (a runner.Run), or (-1, []) when they hold
     no complete generation. Leaves the directory as the run had it at that generation: logs cut
     after it, genealogy.csv uncompressed, the saved genomes it implies, and a checkpoint."""
-    from voxtai.runs.runner import FITNESS_HEADER, GENEALOGY_HEADER, fitness_rows, genealogy_rows, genome_name
-
     out, cfg = run.out, run.config
     plain = out / "genealogy.csv"
     packed = packed_log(plain)  # the published form

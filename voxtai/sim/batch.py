@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from voxtai.sim.mesh import Mesh
+from voxtai.sim.mesh import side_flags
 
 if TYPE_CHECKING:
     from voxtai.sim.scene import Scene
@@ -50,14 +50,6 @@ class Topology:
     # bit 0 surface side, bit 1 stored against the outward cycle
     vox_flags = property(lambda t: t.voxels[..., VOX_FLAGS:VOX_FLAGS + 4])
     vox_info = property(lambda t: t.voxels[..., VOX_INFO:VOX_INFO + 3])  # row, col, material
-
-
-def side_flags(mesh: Mesh) -> np.ndarray:
-    flags = mesh.voxel_surface_side.astype(np.int32)
-    outward_start = mesh.voxel_points  # side s runs from corner s to corner s+1 (TL, TR, BR, BL)
-    starts = mesh.edge_ends[mesh.voxel_edges, 0]
-    flags |= (starts != outward_start).astype(np.int32) << 1
-    return flags
 
 
 def pack(scenes: list[Scene], device: torch.device, dtype: torch.dtype) -> Topology:

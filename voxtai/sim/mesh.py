@@ -203,3 +203,13 @@ def object_mesh(body: np.ndarray, origin: tuple[int, int]) -> Mesh:
         actuator_voxels=actuator_voxels,
         edge_actuators=edge_actuators,
     )
+
+
+def side_flags(mesh: Mesh) -> np.ndarray:
+    """Per voxel side: bit 0 a surface side, bit 1 its edge stored against the outward cycle
+    (side s runs from corner s to corner s+1: TL, TR, BR, BL), as the kernels read them."""
+    flags = mesh.voxel_surface_side.astype(np.int32)
+    outward_start = mesh.voxel_points  # side s runs from corner s to corner s+1 (TL, TR, BR, BL)
+    starts = mesh.edge_ends[mesh.voxel_edges, 0]
+    flags |= (starts != outward_start).astype(np.int32) << 1
+    return flags

@@ -19,9 +19,8 @@ from importlib import resources
 import numpy as np
 import torch
 
-from voxtai.sim.batch import side_flags
 from voxtai.errors import VoxtaiError
-from voxtai.sim.mesh import Mesh, object_mesh
+from voxtai.sim.mesh import Mesh, object_mesh, side_flags
 
 TASK_NAMES = (
     "Walker-v0", "UpStepper-v0", "DownStepper-v0", "ObstacleTraverser-v0", "ObstacleTraverser-v1",
@@ -104,7 +103,7 @@ class TerrainArrays:
     """The kernel's view of the terrain: surface voxels only, any number of objects."""
 
     geometry: torch.Tensor  # (NT, 12) real, sim units: the corners' x, y, then the box (views below)
-    flags: torch.Tensor  # (NT, 4) i32: side flags as batch.side_flags
+    flags: torch.Tensor  # (NT, 4) i32: side flags as mesh.side_flags
     # (2, rows + 1, cols + 1) i32: [0, r, c] the surface voxel in world cell (r, c) (row = y,
     # col = x), -1 none and in the extra row and column; [1, r, c] the summed-area table, how many
     # surface voxels lie in rows < r and cols < c, which tells the kernel in four reads that the
