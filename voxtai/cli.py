@@ -305,7 +305,7 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
 
     from voxtai.sim.backend import use_backend
     from voxtai.evolve.config import RunConfig, load_config
-    from voxtai.experiments.launch import extend, finished, jobs_of, split, write_manifest
+    from voxtai.experiments.launch import carry_arithmetic, extend, finished, jobs_of, split, write_manifest
     from voxtai.runs.lock import DirectoryLock
     from voxtai.runs.runner import require_new_run_dir
 
@@ -322,8 +322,9 @@ def _study(experiment: str, default_name: str, config_file: Optional[Path], out:
             flags = [FLAG_OF_KEY.get(k, "--" + k.replace("_", "-")) for k in changed]
             raise VoxtaiError(f"{out}: a resumed run keeps its stored configuration (only --generations may "
                               f"grow); drop {', '.join(flags) or '--config'}")
+        jobs = carry_arithmetic(jobs, options.new_arithmetic)
         if overrides.get("generations", config.generations) != config.generations:
-            jobs = extend(out, overrides["generations"])
+            jobs = extend(out, overrides["generations"], options.new_arithmetic)
             console.print(f"{out}: carried from {config.generations} to {overrides['generations']} generations")
         if finished(jobs):
             console.print(f"{out}: this run has already finished; nothing to do")
@@ -424,6 +425,8 @@ def _evolve(run) -> None:
     cfg = run.config
     total = cfg.total_generations
     run.start()  # a refusal (lock held, logs that do not match the checkpoint) before any progress bar
+    for note in run.notes:
+        console.print(note, highlight=False, markup=False, soft_wrap=True)
     name = f"{run.out.name}: {cfg.experiment} {cfg.controller} x{cfg.reps}"
 
     def info(p) -> str:
@@ -463,6 +466,8 @@ _RAY_ADDRESS = typer.Option(None, "--ray-address", help="Ray cluster (default $R
 _PARTITION = typer.Option(None, "--slurm-partition")
 _SLURM_TIME = typer.Option(24 * 60, "--slurm-time", help="minutes per job")
 _SLURM_GPUS = typer.Option(0, "--slurm-gpus", help="GPUs per job")
+_NEW_ARITHMETIC = typer.Option(False, "--new-arithmetic", help="continue runs computed in another voxtai "
+                                                               "arithmetic in this one's (config.toml records from which generation)")
 
 
 # Options renamed, still taken for now under their old name (hidden from --help): old flag -> new flag.
@@ -481,12 +486,14 @@ def _renamed(old: str, old_value, new_value):
     return old_value
 
 
-def _options(launcher, reps_per_job, workers, ray_address, partition, slurm_time, slurm_gpus, reps_per_task=None):
+def _options(launcher, reps_per_job, workers, ray_address, partition, slurm_time, slurm_gpus, reps_per_task=None,
+             new_arithmetic=False):
     from voxtai.experiments.launch import LaunchOptions
 
     reps_per_job = _renamed("--reps-per-task", reps_per_task, reps_per_job)
     return LaunchOptions(launcher=launcher, reps_per_job=reps_per_job, workers=workers, ray_address=ray_address,
-                         slurm_partition=partition, slurm_time_min=slurm_time, slurm_gpus=slurm_gpus)
+                         slurm_partition=partition, slurm_time_min=slurm_time, slurm_gpus=slurm_gpus,
+                         new_arithmetic=new_arithmetic)
 _OUT = typer.Option(None, "--out", help="run directory (default results/<experiment>-<controller>)")
 _RESUME = typer.Option(False, "--resume", help="continue the run in --out from its last checkpoint (with a larger "
                                                "--generations: carry it to that many)")
@@ -511,12 +518,13 @@ def coopt(
     slurm_time: int = _SLURM_TIME,
     slurm_gpus: int = _SLURM_GPUS,
     reps_per_task: Optional[int] = _REPS_PER_TASK,
+    new_arithmetic: bool = _NEW_ARITHMETIC,
 ):
     """Co-optimise body and controller (paper 4.1); all repetitions in one batch."""
     _study("coopt", "coopt", config, out, resume,
            dict(controller=controller, reps=reps, generations=generations, seed=seed, task=task),
            _options(launcher, reps_per_job, workers, ray_address, slurm_partition, slurm_time, slurm_gpus,
-                    reps_per_task))
+                    reps_per_task, new_arithmetic))
 
 
 @app.command()
@@ -539,6 +547,7 @@ def fixed(
     slurm_time: int = _SLURM_TIME,
     slurm_gpus: int = _SLURM_GPUS,
     reps_per_task: Optional[int] = _REPS_PER_TASK,
+    new_arithmetic: bool = _NEW_ARITHMETIC,
 ):
     """Evolve controllers on fixed bodies (paper 4.2); several --body = joint min-fitness (4.3)."""
     name = "fixed-" + "-".join(body) if body and all(b.isalpha() for b in body) else "fixed"
@@ -546,7 +555,7 @@ def fixed(
            dict(bodies=list(body) if body else None, controller=controller, reps=reps,
                 generations=generations, seed=seed, task=task),
            _options(launcher, reps_per_job, workers, ray_address, slurm_partition, slurm_time, slurm_gpus,
-                    reps_per_task))
+                    reps_per_task, new_arithmetic))
 
 
 @app.command()
@@ -647,13 +656,14 @@ def study(
     slurm_time: int = _SLURM_TIME,
     slurm_gpus: int = _SLURM_GPUS,
     reps_per_task: Optional[int] = _REPS_PER_TASK,
+    new_arithmetic: bool = _NEW_ARITHMETIC,
 ):
     """Co-optimisation for both controllers, fixed and joint runs, transfer, figures and report."""
     from voxtai.study import load_study, run_study
 
     plan = load_study(config)
     options = _options(launcher, reps_per_job, workers, ray_address, slurm_partition, slurm_time, slurm_gpus,
-                       reps_per_task)
+                       reps_per_task, new_arithmetic)
     for made in run_study(plan, out, options, lambda jobs: _launch(jobs, options), console.print):
         console.print(f"figures: {len(made['figures'])} files in {Path(made['report']).parent}/figures/; "
                       f"report: {made['report']}")

@@ -142,7 +142,7 @@ def run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable,
 
 
 def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, announce: Callable[[str], None]) -> list[dict]:
-    from voxtai.experiments.launch import MANIFEST, extend, jobs_of, read_manifest, split, write_manifest
+    from voxtai.experiments.launch import MANIFEST, carry_arithmetic, extend, jobs_of, read_manifest, split, write_manifest
 
     jobs = []
     for name, config in plan.runs:
@@ -155,8 +155,9 @@ def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, annou
                                   f"{config.generations}; a run is continued to more generations, never cut")
             if not stored.starts(config) or k != options.reps_per_job:
                 raise VoxtaiError(f"{path}: holds a run with another configuration or grouping; use another --out")
+            existing = carry_arithmetic(existing, options.new_arithmetic)
             if stored != config:
-                existing = extend(path, config.generations)
+                existing = extend(path, config.generations, options.new_arithmetic)
                 announce(f"{name}: carried from {stored.generations} to {config.generations} generations")
         else:
             if options.reps_per_job is not None:

@@ -15,11 +15,11 @@ from __future__ import annotations
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable
 
-from voxtai.evolve.config import RunConfig, from_dict, load_config, read_toml, to_toml
+from voxtai.evolve.config import RunConfig, from_dict, load_config, load_config_history, read_toml, to_toml
 from voxtai.errors import VoxtaiError
 from voxtai.files import atomic_write
 
@@ -39,6 +39,7 @@ class LaunchOptions:
     slurm_cluster: str | None = None  # submitit's cluster: None = auto (slurm), "local" for tests
     cpus_per_job: int = 1  # Ray's num_cpus per job
     workers: int = 1  # local launcher: jobs run in this many processes of this machine at once
+    new_arithmetic: bool = False  # runs of another arithmetic continue in this voxtai's (--new-arithmetic)
 
     def __post_init__(self):
         if self.launcher not in LAUNCHERS:
@@ -64,6 +65,7 @@ class LaunchOptions:
 class Job:
     out: str
     config: dict  # RunConfig as a plain dict (travels to other processes and machines)
+    new_arithmetic: bool = False  # continue a run of another arithmetic in this voxtai's (runner.check_arithmetic)
 
     @property
     def run_config(self) -> RunConfig:
@@ -91,6 +93,7 @@ def open_job(job: Job):
     config = job.run_config
     if out.exists() and (out / "config.toml").exists():
         run = Run.open(out)
+        run.new_arithmetic = job.new_arithmetic
         if not run.config.starts(config):
             raise VoxtaiError(f"{out}: holds a run with another configuration")
         run.extend(config.generations)  # a group of a run carried to more generations
@@ -105,8 +108,23 @@ def run_job(job: Job) -> str:
     """Evolve the job's run directory to the end (idempotent: a finished run returns at once)."""
     run = open_job(job)
     (Path(job.out) / ".worker.pid").write_text(str(os.getpid()))  # lets tests kill a worker
+    run.start()
+    for note in run.notes:  # a worker's stderr: the terminal, or a batch system's log
+        print(note, file=sys.stderr)
     run.run()
     return job.out
+
+
+def carry_arithmetic(jobs: list[Job], accept_new: bool) -> list[Job]:
+    """The jobs, refused in one line before any of them starts or any file changes when a run of
+    another arithmetic would continue without `accept_new` (--new-arithmetic), which they carry."""
+    from voxtai.runs.runner import check_arithmetic
+
+    for job in jobs:
+        config = Path(job.out) / "config.toml"
+        if config.exists() and not (Path(job.out) / "FINISHED").exists():
+            check_arithmetic(Path(job.out), load_config_history(config)[1], accept_new)
+    return [replace(job, new_arithmetic=accept_new) for job in jobs]
 
 
 MANIFEST = "launch.toml"
@@ -138,15 +156,18 @@ def jobs_of(out: Path) -> tuple[RunConfig, list[Job]]:
     raise VoxtaiError(f"{out}: not a voxtai run directory (no config.toml or {MANIFEST})")
 
 
-def extend(out: Path, generations: int) -> list[Job]:
-    """Carry the run in `out` to `generations` (its groups follow as their jobs open); its jobs."""
+def extend(out: Path, generations: int, accept_new: bool = False) -> list[Job]:
+    """Carry the run in `out` to `generations` (its groups follow as their jobs open); its jobs,
+    which carry `accept_new` (carry_arithmetic)."""
     from voxtai.runs.lock import DirectoryLock
     from voxtai.runs.runner import Run
 
     out = Path(out)
     config, _ = jobs_of(out)
     if (out / "config.toml").exists():
-        Run.open(out).extend(generations)
+        run = Run.open(out)
+        run.new_arithmetic = accept_new
+        run.extend(generations)
     elif generations < config.generations:
         raise VoxtaiError(f"{out}: the run has {config.generations} generations; it can be continued to "
                           f"more, never cut to {generations}")
@@ -154,7 +175,7 @@ def extend(out: Path, generations: int) -> list[Job]:
         with DirectoryLock(out):  # the manifest first: a group left behind by a kill follows when it opens
             stored, k = read_manifest(out)
             write_manifest(out, stored.replace(generations=generations), k)
-    jobs = jobs_of(out)[1]
+    jobs = carry_arithmetic(jobs_of(out)[1], accept_new)
     for job in jobs:
         if (Path(job.out) / "config.toml").exists():
             open_job(job)

@@ -167,6 +167,7 @@ class Run:
             stored, history = load_config_history(self.out / "config.toml")
             if stored != cfg or history != self.history:
                 raise VoxtaiError(f"{self.out}: its config.toml changed while it was opened; run the command again")
+            check_arithmetic(self.out, history, self.new_arithmetic)
             self._keep_end()
             # FINISHED goes before the new length is written: a kill in between leaves a run that
             # simply ends again where it was
