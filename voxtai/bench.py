@@ -166,19 +166,20 @@ class EpisodeBenchResult:
 
 
 def run_episodes_bench(batch: int, controller: str, precision: str, arch: str,
-                       steps: int = 500) -> EpisodeBenchResult:
+                       steps: int = 500, task: str = "Walker-v0") -> EpisodeBenchResult:
     """Full episodes with a controller in the loop on random initial bodies and fresh genomes,
-    i.e. one generation of batch/17 repetitions. A one-query evaluation (one held action, the
+    i.e. one generation of batch/17 repetitions (on a task other than Walker-v0 its own episodes,
+    which `steps` does not change). A short evaluation (one held action on Walker-v0, the
     launches the episodes make) of the same population first loads the kernels for its sizes, so
     that the timing is the episodes' and not whichever configuration the process ran first."""
-    from voxtai.control.controllers import Architecture, init_genomes
-    from voxtai.evolve.episodes import EpisodeConfig, Individual, evaluate
+    from voxtai.control.controllers import init_genomes
+    from voxtai.evolve.episodes import EpisodeConfig, Individual, evaluate, task_architecture
 
     rng = np.random.default_rng(1)
-    genomes = init_genomes(Architecture(controller), batch, torch.Generator().manual_seed(1))
+    genomes = init_genomes(task_architecture(controller, task), batch, torch.Generator().manual_seed(1))
     population = [Individual([random_body(rng)], genomes[i], f"robot {i}") for i in range(batch)]
-    config = EpisodeConfig(controller=controller, steps=steps, arch=arch, precision=precision)
-    evaluate(population, replace(config, steps=config.action_repeat))
+    config = EpisodeConfig(controller=controller, steps=steps, arch=arch, precision=precision, task=task)
+    evaluate(population[:1] if task != "Walker-v0" else population, replace(config, steps=config.action_repeat))
     result = evaluate(population, config)
     executed = float(result.steps.sum())
     return EpisodeBenchResult(batch, controller, executed / result.seconds, result.seconds,

@@ -174,7 +174,7 @@ def bench(
     evogym_bodies: int = typer.Option(8, "--evogym-bodies", help="bodies EvoGym runs (same mix)"),
     evogym_steps: int = typer.Option(200, "--evogym-steps", help="EvoGym steps per body"),
     episodes: bool = typer.Option(False, "--episodes",
-                                  help="full 500-step episodes with controllers (default batch 17 170 1700)"),
+                                  help="full episodes with controllers, on --task (default batch 17 170 1700)"),
     controller: List[str] = typer.Option(["modular", "global"], "--controller", help="with --episodes"),
     task: str = typer.Option("Walker-v0", "--task", help="any task of `voxtai tasks`"),
 ):
@@ -202,7 +202,7 @@ def bench(
     check_task(task)
     if episodes:
         given = [b for b in batch] if batch != [64, 256, 1024, 4096] else [17, 170, 1700]
-        return _bench_episodes(given, controller, precision, arch)
+        return _bench_episodes(given, controller, precision, arch, task)
     with Progress(console=console, transient=True) as progress:
         what = "rounds (EvoGym, then each batch)" if vs_evogym else "rounds"
         bar = progress.add_task(what, total=rounds * len(precision))
@@ -223,10 +223,12 @@ def bench(
     console.print(table)
 
 
-def _bench_episodes(batches: List[int], controllers: List[str], precisions: List[str], arch: str):
+def _bench_episodes(batches: List[int], controllers: List[str], precisions: List[str], arch: str, task: str):
     from voxtai.bench import run_episodes_bench
+    from voxtai.sim.worlds import load_world
 
-    table = Table(title=f"voxtai bench --episodes ({arch}; 500 steps, controller every 4th)")
+    steps = 500 if task == "Walker-v0" else load_world(task).max_episode_steps
+    table = Table(title=f"voxtai bench --episodes {task} ({arch}; {steps} steps, controller every 4th)")
     for col in ("batch", "controller", "precision", "robot-steps/s", "episode s", "bridge share"):
         table.add_column(col, justify="right")
     with Progress(console=console, transient=True) as progress:
@@ -234,7 +236,7 @@ def _bench_episodes(batches: List[int], controllers: List[str], precisions: List
         for p in precisions:
             for c in controllers:
                 for b in batches:
-                    r = run_episodes_bench(b, c, p, arch)
+                    r = run_episodes_bench(b, c, p, arch, task=task)
                     table.add_row(str(b), c, p, f"{r.robot_steps_per_s:,.0f}", f"{r.seconds:.1f}",
                                   f"{100 * r.bridge_share:.1f} %")
                     progress.advance(row)
