@@ -51,13 +51,13 @@ def evaluations() -> dict:
     from voxtai.control.controllers import Architecture, Policy, init_genomes
     from voxtai.envs import es
     from voxtai.evolve.noise import standard_normal
+    from test_controllers import observation_rows
 
     values = {"noise": standard_normal(50_000, torch.Generator().manual_seed(3)).numpy()}
     for kind in ("modular", "global"):
         arch = Architecture(kind)
         genomes = init_genomes(arch, 3, torch.Generator().manual_seed(11))
-        rows = torch.rand(3, 25 if kind == "modular" else 1, 208, dtype=torch.float64,
-                          generator=torch.Generator().manual_seed(12))
+        rows = observation_rows(3, 25 if kind == "modular" else 1, 12)
         values[f"policy_{kind}"] = Policy.of(arch, genomes)(rows).numpy()
         x = es.initial_genomes(kind, 4, seed=5)
         values[f"evaluate_{kind}"] = es.evaluate(x, ["biped", "worm"], kind, steps=STEPS)

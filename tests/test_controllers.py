@@ -8,6 +8,18 @@ from voxtai.control.controllers import Architecture, Policy, init_genomes, to_mo
 from voxtai.errors import VoxtaiError
 
 
+def observation_rows(batch: int, rows: int, seed: int, zeros: float = 0.3) -> torch.Tensor:
+    """(batch, rows, 208) random rows shaped as observations are: per window cell a one-hot
+    material, then volume and velocity (a share of them zero, as empty cells are); time; padding."""
+    g = torch.Generator().manual_seed(seed)
+    materials = torch.randint(0, 5, (batch, rows, 25), generator=g)
+    values = torch.rand((batch, rows, 25, 3), generator=g, dtype=torch.float64) * 2 - 1
+    values[torch.rand((batch, rows, 25, 3), generator=g) < zeros] = 0.0
+    cells = torch.cat([torch.nn.functional.one_hot(materials, 5).to(torch.float64), values], dim=-1)
+    time = torch.randint(0, 25, (batch, rows, 1), generator=g).to(torch.float64)
+    return torch.cat([cells.reshape(batch, rows, 200), time, torch.zeros((batch, rows, 7), dtype=torch.float64)], -1)
+
+
 @pytest.mark.parametrize("kind, count", [("modular", 6497), ("global", 7289)])
 def test_parameter_counts(kind, count):
     arch = Architecture(kind)
@@ -32,10 +44,10 @@ def test_policy_equals_torch_module(kind):
     arch = Architecture(kind)
     genomes = init_genomes(arch, 3, torch.Generator().manual_seed(2))
     rows = 25 if kind == "modular" else 1
-    x = torch.rand(3, rows, 201, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
-    out = Policy.of(arch, genomes)(torch.nn.functional.pad(x, (0, 7)))  # rows are stored 208 wide
+    x = observation_rows(3, rows, 3)
+    out = Policy.of(arch, genomes)(x)  # rows are stored 208 wide
     for i in range(3):
-        assert torch.allclose(out[i], to_module(arch, genomes[i])(x[i]), rtol=0, atol=1e-15)
+        assert torch.allclose(out[i], to_module(arch, genomes[i])(x[i, :, :201]), rtol=0, atol=1e-15)
 
 
 def test_default_init_bounds_and_seeding():
@@ -55,7 +67,7 @@ def test_default_init_bounds_and_seeding():
 
 def test_zero_weights_give_ratio_1_1():
     arch = Architecture("modular")
-    out = Policy.of(arch, torch.zeros(2, arch.n_params, dtype=torch.float64))(torch.rand(2, 25, 208, dtype=torch.float64))
+    out = Policy.of(arch, torch.zeros(2, arch.n_params, dtype=torch.float64))(observation_rows(2, 25, 1))
     assert torch.equal(0.6 + out, torch.full((2, 25, 1), 1.1, dtype=torch.float64))
 
 
@@ -63,11 +75,12 @@ def test_global_outputs_at_non_actuator_cells_are_dropped():
     arch = Architecture("global")
     genome = torch.zeros(1, arch.n_params, dtype=torch.float64)
     genome[0, -25:] = torch.arange(25, dtype=torch.float64)  # b2: output z = cell index
-    table = torch.zeros((26, 8), dtype=torch.float64)
+    table = torch.zeros((26, 4), dtype=torch.float64)
     rows = torch.arange(26, dtype=torch.int32).view(1, 1, 26)
     cells = torch.tensor([[3, 7, 24]], dtype=torch.int32)
     act = Policy.of(arch, genome).actions(table, rows, torch.tensor([3], dtype=torch.int32), cells,
-                                          torch.zeros((1, 1, 1), dtype=torch.float64), 3)
+                                          torch.zeros((1, 1, 1), dtype=torch.float64),
+                                          torch.ones((1, 3), dtype=torch.float64), serial=True)
     assert torch.allclose(act[0], 0.6 + torch.sigmoid(torch.tensor([3.0, 7.0, 24.0], dtype=torch.float64)),
                           rtol=0, atol=5e-16)  # an ulp of the action either way
 
@@ -94,9 +107,7 @@ def test_the_forward_pass_is_its_stated_order_of_operations(kind):
     inputs skipped (which must change no bit): written out in Python floats, the same bits."""
     arch = Architecture(kind)
     genome = init_genomes(arch, 1, torch.Generator().manual_seed(8))
-    x = torch.rand(1, 1, 208, dtype=torch.float64, generator=torch.Generator().manual_seed(9))
-    x[x < 0.6] = 0.0  # a sparse row, as observations are
-    x[..., 201:] = 0.0
+    x = observation_rows(1, 1, 9, zeros=0.5)
     ours = Policy.of(arch, genome)(x)[0, 0].tolist()
     w1, b1, w2, b2 = (t[0].tolist() for t in arch.layers(genome))
     row = x[0, 0].tolist()
@@ -115,6 +126,17 @@ def test_the_forward_pass_is_its_stated_order_of_operations(kind):
     assert ours == _sigmoid(z)
 
 
+def test_rows_that_are_not_observations_are_refused():
+    arch = Architecture("modular")
+    policy = Policy.of(arch, init_genomes(arch, 1, torch.Generator().manual_seed(1)))
+    x = observation_rows(1, 2, 4)
+    x[0, 1, 3] += 0.5  # a cell whose material one-hot is not one
+    with pytest.raises(VoxtaiError, match="one-hot material"):
+        policy(x)
+    with pytest.raises(VoxtaiError, match="201"):
+        policy(x[..., :150])
+
+
 def test_bad_genomes_are_named():
     arch = Architecture("modular")
     with pytest.raises(VoxtaiError, match="6497 parameters"):
@@ -128,7 +150,7 @@ def test_bad_genomes_are_named():
 def test_policy_is_batch_invariant_bit_for_bit():
     arch = Architecture("modular")
     genomes = init_genomes(arch, 300, torch.Generator().manual_seed(4))
-    x = torch.rand(300, 25, 208, dtype=torch.float64, generator=torch.Generator().manual_seed(5))
+    x = observation_rows(300, 25, 5)
     full = Policy.of(arch, genomes)(x)
     for i in np.random.default_rng(0).choice(300, 20, replace=False):
         assert torch.equal(Policy.of(arch, genomes[i:i + 1])(x[i:i + 1])[0], full[i])

@@ -1,7 +1,7 @@
 """The torch bridge: simulator state -> observations -> controllers -> actions, once per query.
 
 Everything stays on the simulator's device; the simulator's tensors are read in place. Per query
-the torch side builds each robot's table of 8-number cell blocks (observations.block_table) and
+the torch side builds each robot's table of cell blocks (observations.block_table) and
 the forward kernel (forward.py) reads every input row straight from it through the row's block
 indices, fixed per episode: the modular controller's rows are the robot's actuators (no padding
 rows are computed), the global controller's its one row. On a task with world inputs, `world()`
@@ -15,8 +15,9 @@ from typing import Callable
 import torch
 
 from voxtai.control.controllers import Architecture, Policy
-from voxtai.control.observations import CellLayout, block_table, cell_features, time_input
+from voxtai.control.observations import CellLayout, block_table, cell_values, time_input
 from voxtai.sim.simulator import BatchSim
+from voxtai.sim.threads import serial_pays
 
 
 class Bridge:
@@ -31,11 +32,15 @@ class Bridge:
         self.counts = layout.actuator_mask.sum(dim=1).to(torch.int32)
         self.cells = layout.actuator_cells.to(torch.int32).contiguous()
         self.no_world = torch.zeros((sim.batch_size, 1, 1), dtype=dt, device=dev)
+        self.out = torch.ones((sim.batch_size, sim.max_actuators), dtype=dt, device=dev)  # padding stays 1.0
+        rows_run = int(self.counts.sum()) if arch.kind == "modular" else sim.batch_size
+        self.serial = serial_pays(self.policy.work_s(rows_run), sim.backend.arch)
 
     def __call__(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(actions (B, max_actuators), time input (B, 1)) for the simulator's current state."""
         sim, layout = self.sim, self.layout
         clock = time_input(sim)
-        table = block_table(cell_features(sim, layout, self.volume_bug), clock, layout)
+        table = block_table(cell_values(sim, layout, self.volume_bug), clock, layout)
         world = self.world()[:, None, :].contiguous() if self.world is not None else self.no_world
-        return self.policy.actions(table, self.rows, self.counts, self.cells, world, sim.max_actuators), clock
+        act = self.policy.actions(table, self.rows, self.counts, self.cells, world, self.out, self.serial)
+        return act.clone(), clock

@@ -16,10 +16,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import taichi as ti
 import torch
 
 from voxtai.control import forward
-from voxtai.control.observations import CELL_FEATURES, INPUTS
+from voxtai.control.observations import CELL_FEATURES, CELL_VALUES, INPUTS
 from voxtai.errors import VoxtaiError
 from voxtai.sim.backend import PRECISIONS, current_backend, use_backend
 from voxtai.sim.threads import serial_pays
@@ -111,50 +112,60 @@ def _backend_for(dtype: torch.dtype):
 
 @dataclass
 class Policy:
-    """A population's weights, laid out once per episode for the forward kernel (forward.py)."""
+    """A population's weights, laid out once per episode for the forward kernel (forward.py): one
+    table per layer, each input's (or hidden unit's) weights contiguous, the biases last."""
 
     arch: Architecture
-    w1t: torch.Tensor  # (B, inputs, hidden): W1 transposed, so that a thread reads one input's weights at once
-    b1: torch.Tensor  # (B, hidden)
-    w2t: torch.Tensor  # (B, hidden, outputs)
-    b2: torch.Tensor  # (B, outputs)
+    hidden_weights: torch.Tensor  # (B, inputs + 1, hidden): W1 transposed, then b1
+    output_weights: torch.Tensor  # (B, hidden + 1, outputs): W2 transposed, then b2
 
     @classmethod
     def of(cls, arch: Architecture, genomes: torch.Tensor) -> "Policy":
         w1, b1, w2, b2 = arch.layers(genomes)
-        return cls(arch, w1.transpose(1, 2).contiguous(), b1.contiguous(), w2.transpose(1, 2).contiguous(),
-                   b2.contiguous())
+        return cls(arch, torch.cat([w1.transpose(1, 2), b1[:, None]], dim=1).contiguous(),
+                   torch.cat([w2.transpose(1, 2), b2[:, None]], dim=1).contiguous())
+
+    def work_s(self, rows: int) -> float:
+        """One core's time for the forward pass of `rows` input rows (threads.serial_pays)."""
+        return rows * FORWARD_ROW_CPU_S[self.hidden_weights.dtype]
 
     def actions(self, table: torch.Tensor, rows: torch.Tensor, counts: torch.Tensor, cells: torch.Tensor,
-                world: torch.Tensor, n_actions: int, offset: float = ACTION_OFFSET) -> torch.Tensor:
-        """(B, n_actions) offset + sigmoid(output) for each robot's actuators in reading order (past
-        a robot's `counts`, 1.0): the inputs of row r are the table blocks rows[:, r] and then
-        world[:, r or 0] (forward.forward says how), cells (B, >= n_actions) the global
-        controller's output of each actuator."""
-        b = rows.shape[0]
-        out = torch.ones((b, n_actions), dtype=table.dtype, device=table.device)
+                world: torch.Tensor, out: torch.Tensor, serial: bool, offset: float = ACTION_OFFSET) -> torch.Tensor:
+        """`out` (B, n_actions): offset + sigmoid(output) for each robot's actuators in reading order
+        (columns past a robot's `counts` are left as they are). The inputs of row r are the table
+        blocks rows[:, r] and then world[:, r or 0] (forward.py says how); cells (B, >= n_actions)
+        is the global controller's output of each actuator. `serial`: on the calling thread."""
         backend = _backend_for(table.dtype)
-        rows_run = counts.sum() if self.arch.kind == "modular" else b
-        serial = serial_pays(float(rows_run) * FORWARD_ROW_CPU_S[table.dtype], backend.arch)
-        forward.forward(self.arch.kind == "modular", self.arch.hidden, serial, offset, table, rows, counts, cells,
-                        world, self.w1t, self.b1, self.w2t, self.b2, out)
+        run = forward.kernel(self.arch.hidden, {"f64": ti.f64, "f32": ti.f32}[backend.precision])
+        run(self.arch.kind == "modular", serial, offset, table, rows, counts, cells, world, self.hidden_weights,
+            self.output_weights, out)
         return out
 
     def __call__(self, inputs: torch.Tensor) -> torch.Tensor:
-        """sigmoid(MLP(inputs)) per robot on dense rows (an observation as observations.py writes it):
-        (B, rows, width >= inputs) -> (B, rows, outputs)."""
+        """sigmoid(MLP(inputs)) per robot on dense observation rows (as observations.py writes them:
+        each window cell's material a one-hot): (B, rows, width >= inputs) -> (B, rows, outputs)."""
         b, n_rows, width = inputs.shape
-        blocks = forward.FIRST_WORLD_INPUT - 1 + CELL_FEATURES  # the 25 cell blocks and the time block
-        padded = torch.nn.functional.pad(inputs, (0, max(0, blocks - width)))
-        table = padded[..., :blocks].reshape(-1, CELL_FEATURES).contiguous()
+        if width < INPUTS:
+            raise VoxtaiError(f"observation rows of {width} numbers; the controller reads {INPUTS} or more")
+        cells = inputs[..., :forward.TIME_INPUT].reshape(b, n_rows, forward.CELL_BLOCKS, CELL_FEATURES)
+        onehot = cells[..., :forward.ONE_HOT]
+        if not (((onehot == 0) | (onehot == 1)).all() and (onehot.sum(dim=-1) == 1).all()):
+            raise VoxtaiError("observation rows: each window cell's first 5 numbers must be a one-hot material")
+        clock = torch.nn.functional.pad(inputs[..., forward.TIME_INPUT:forward.TIME_INPUT + 1, None], (0, CELL_VALUES - 1))
+        blocks = torch.cat([onehot.argmax(dim=-1, keepdim=True).to(inputs.dtype), cells[..., forward.ONE_HOT:]], dim=-1)
+        table = torch.cat([blocks, clock], dim=2).reshape(-1, CELL_VALUES).contiguous()
         rows = torch.arange(table.shape[0], dtype=torch.int32, device=inputs.device).view(b, n_rows, -1)
         world = inputs[..., forward.FIRST_WORLD_INPUT:self.arch.inputs]
         world = world.contiguous() if world.shape[-1] else torch.zeros((b, 1, 1), dtype=inputs.dtype)
+        serial = serial_pays(self.work_s(b * n_rows), _backend_for(inputs.dtype).arch)
         if self.arch.kind == "modular":
             counts = torch.full((b,), n_rows, dtype=torch.int32)
-            return self.actions(table, rows, counts, counts[:, None], world, n_rows, 0.0).unsqueeze(-1)
+            out = torch.empty((b, n_rows), dtype=inputs.dtype)
+            return self.actions(table, rows, counts, counts[:, None], world, out, serial, 0.0).unsqueeze(-1)
         outputs = self.arch.outputs
         cells = torch.arange(outputs, dtype=torch.int32).expand(b, -1).contiguous()
-        return torch.stack([self.actions(table, rows[:, r:r + 1].contiguous(), torch.full((b,), outputs, dtype=torch.int32),
-                                         cells, world[:, r:r + 1].contiguous() if world.shape[1] > 1 else world,
-                                         outputs, 0.0) for r in range(n_rows)], dim=1)
+        counts = torch.full((b,), outputs, dtype=torch.int32)
+        return torch.stack([self.actions(table, rows[:, r:r + 1].contiguous(), counts, cells,
+                                         world[:, r:r + 1].contiguous() if world.shape[1] > 1 else world,
+                                         torch.empty((b, outputs), dtype=inputs.dtype), serial, 0.0)
+                            for r in range(n_rows)], dim=1)

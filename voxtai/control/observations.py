@@ -32,6 +32,10 @@ TIME_PERIOD = 25
 ROW_BLOCKS = WINDOW * WINDOW + 1  # 25 cell blocks and the time block
 ROW_WIDTH = ROW_BLOCKS * CELL_FEATURES  # 208
 INPUTS = WINDOW * WINDOW * CELL_FEATURES + 1  # 201
+# A cell's 8 features in the compact form the forward kernel reads: the material's index (where the
+# one-hot has its 1), volume, mean velocity x and y. EMPTY is 0, so an empty cell is all zeros.
+CELL_VALUES = 4
+assert EMPTY == 0
 
 
 @dataclass
@@ -40,6 +44,7 @@ class CellLayout:
 
     shape: tuple[int, int]
     cell_voxel: torch.Tensor  # (B, cells) long: voxel index, or -1 for an empty cell
+    cell_material: torch.Tensor  # (B, cells) real: the material index (EMPTY for an empty cell)
     cell_onehot: torch.Tensor  # (B, cells, 5) real
     actuator_cells: torch.Tensor  # (B, cells) long: grid cell of the j-th actuator, padded with 0
     actuator_mask: torch.Tensor  # (B, cells) bool
@@ -87,12 +92,13 @@ class CellLayout:
         base = (torch.arange(sim.batch_size, device=dev) * (time_row + 1)).view(-1, 1, 1)
         global_rows = torch.cat([box, torch.tensor([time_row])]).to(dev).view(1, 1, -1) + base
         modular_rows = window[actuator_cells] + base
-        return cls((rows, cols), cell_voxel[:, :cells], onehot, actuator_cells, actuator_mask,
-                   global_rows, modular_rows)
+        return cls((rows, cols), cell_voxel[:, :cells], materials[:, :cells].to(dt), onehot, actuator_cells,
+                   actuator_mask, global_rows, modular_rows)
 
 
-def cell_features(sim: BatchSim, layout: CellLayout, volume_bug: bool = False) -> torch.Tensor:
-    """(B, cells, 8) per-cell blocks from the simulator's current state."""
+def cell_values(sim: BatchSim, layout: CellLayout, volume_bug: bool = False) -> torch.Tensor:
+    """(B, cells, 4) per cell: material index, volume, mean velocity (CELL_VALUES), from the
+    simulator's current state."""
     volume = sim.voxel_volume()
     if volume_bug:  # the paper code's integer volume array on fixed bodies (method spec §3.3)
         volume = torch.trunc(volume)
@@ -101,7 +107,12 @@ def cell_features(sim: BatchSim, layout: CellLayout, volume_bug: bool = False) -
     present = (layout.cell_voxel >= 0).to(volume.dtype)
     vol = torch.gather(volume, 1, idx) * present
     vel = torch.gather(velocity, 1, idx.unsqueeze(-1).expand(-1, -1, 2)) * present.unsqueeze(-1)
-    return torch.cat([layout.cell_onehot, vol.unsqueeze(-1), vel], dim=-1)
+    return torch.cat([layout.cell_material.unsqueeze(-1), vol.unsqueeze(-1), vel], dim=-1)
+
+
+def cell_features(sim: BatchSim, layout: CellLayout, volume_bug: bool = False) -> torch.Tensor:
+    """(B, cells, 8) per-cell blocks: the material one-hot, volume, mean velocity."""
+    return torch.cat([layout.cell_onehot, cell_values(sim, layout, volume_bug)[..., 1:]], dim=-1)
 
 
 def time_input(sim: BatchSim) -> torch.Tensor:
@@ -110,16 +121,18 @@ def time_input(sim: BatchSim) -> torch.Tensor:
 
 
 def block_table(blocks: torch.Tensor, time: torch.Tensor, layout: CellLayout) -> torch.Tensor:
-    """(B * (padded cells + 1), 8): every robot's padded grid of cell blocks, then its time block."""
-    b = blocks.shape[0]
+    """(B * (padded cells + 1), width): every robot's padded grid of cell blocks (8 features or
+    the 4 CELL_VALUES), then its time block [time, 0, ...]. Out of the box reads like an empty cell."""
+    b, _, width = blocks.shape
     rows, cols = layout.shape
-    grid = torch.zeros((b, rows + 2 * WINDOW_RADIUS, cols + 2 * WINDOW_RADIUS, CELL_FEATURES),
+    grid = torch.zeros((b, rows + 2 * WINDOW_RADIUS, cols + 2 * WINDOW_RADIUS, width),
                        dtype=blocks.dtype, device=blocks.device)
-    grid[..., EMPTY] = 1.0  # out of the box reads like an empty cell
+    if width == CELL_FEATURES:
+        grid[..., EMPTY] = 1.0  # the one-hot of an empty cell; its CELL_VALUES are all 0
     grid[:, WINDOW_RADIUS:WINDOW_RADIUS + rows, WINDOW_RADIUS:WINDOW_RADIUS + cols] = blocks.view(b, rows, cols, -1)
-    clock = torch.zeros((b, 1, CELL_FEATURES), dtype=blocks.dtype, device=blocks.device)
+    clock = torch.zeros((b, 1, width), dtype=blocks.dtype, device=blocks.device)
     clock[:, 0, 0] = time[:, 0]
-    return torch.cat([grid.view(b, -1, CELL_FEATURES), clock], dim=1).view(-1, CELL_FEATURES)
+    return torch.cat([grid.view(b, -1, width), clock], dim=1).view(-1, width)
 
 
 def gather_rows(table: torch.Tensor, index: torch.Tensor, out: torch.Tensor | None) -> torch.Tensor:
