@@ -197,3 +197,30 @@ def test_background_log_has_one_end_line_per_job_it_saw_running(tmp_path):
     assert first.get() == "" and after.get() == ""  # within LOG_EVERY_S and nothing just ended
     lines = end.get().splitlines()
     assert len(lines) == 1 and "coopt-modular: gen 3/3, " in lines[0] and "s/gen" in lines[0]
+
+
+def test_sigterm_stops_the_running_workers_too(tmp_path):
+    """A study on several workers stopped by SIGTERM (kill, a batch system's time limit) ends at
+    once with its one line, its workers with it (not after they finish their runs), and resumes."""
+    import subprocess
+    import sys
+
+    config = tmp_path / "long.toml"
+    config.write_text("reps = 4\ngenerations = 400\nepisode_steps = 30\ncheckpoint_every = 1\n")
+    out = tmp_path / "study"
+    proc = subprocess.Popen([sys.executable, "-m", "voxtai", "coopt", "--config", str(config), "--out", str(out),
+                             "--reps-per-job", "2", "--workers", "2"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    groups = [out / "reps000-001", out / "reps002-003"]
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and not all((g / "checkpoint.npz").exists() for g in groups):
+        time.sleep(0.1)
+    workers = [int((g / ".worker.pid").read_text()) for g in groups]
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 143 and "terminated" in err, err
+    time.sleep(1)
+    for pid in workers:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    assert all(not (g / "FINISHED").exists() for g in groups)

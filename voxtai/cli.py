@@ -251,7 +251,7 @@ def evaluate(
     genome: Optional[Path] = typer.Option(None, "--genome", help=".npy vector or .npz with 'genome'"),
     seed: int = typer.Option(0, "--seed", help="seed of a fresh controller when no genome is given"),
     fitness: str = typer.Option("paper", "--fitness", help="paper (Eq. 1) or code (Walker-v0 return)"),
-    steps: int = typer.Option(500, "--steps", help="Walker-v0's episode; other tasks run their own length"),
+    steps: Optional[int] = typer.Option(None, "--steps", help="Walker-v0's episode (default 500); other tasks run their own length"),
     task: str = typer.Option("Walker-v0", "--task", help="any of `voxtai tasks`"),
     precision: str = PrecisionOpt,
     arch: str = ArchOpt,
@@ -268,8 +268,10 @@ def evaluate(
     from voxtai.sim.worlds import check_start, load_world
 
     _check_seed(seed)
-    config = EpisodeConfig(controller=controller, steps=steps, fitness=fitness, arch=arch, precision=precision,
-                           task=task)
+    if task != "Walker-v0" and steps is not None:
+        raise VoxtaiError(f"--steps is Walker-v0's episode length; {task} runs its own episodes")
+    config = EpisodeConfig(controller=controller, steps=steps or 500, fitness=fitness, arch=arch,
+                           precision=precision, task=task)
     bodies = [load_body(b) for b in body]
     world = load_world(task)
     for b, name in zip(bodies, body):

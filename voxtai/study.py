@@ -187,6 +187,8 @@ def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path,
 
     table = where / "transfer" / "transfer.csv"
     previous = where / "transfer" / "previous.csv"  # the table being made again, until the new one is whole
+    for path in (table, previous):
+        _set_aside_if_unreadable(path, announce)
     t = transfer or {}
     coopt = [out / n for n, c in runs if c.experiment == "coopt"]
     fixed = [out / n for n, c in runs if c.experiment == "fixed" and len(c.bodies) == 1]
@@ -216,6 +218,21 @@ def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path,
         merge_parts([Path(p) for p in parts], table)
         previous.unlink(missing_ok=True)
     return plot_results([where], where / "figures", where)
+
+
+def _set_aside_if_unreadable(path: Path, announce: Callable[[str], None]) -> None:
+    """A transfer table that cannot be read back (damaged, cut, replaced) is moved to
+    NAME.unreadable, saying so in one line, and the study makes it afresh."""
+    from voxtai.experiments.transfer import rows_by_source
+
+    if not path.exists():
+        return
+    try:
+        rows_by_source(path)
+    except VoxtaiError as exc:
+        aside = path.with_name(path.name + ".unreadable")
+        path.replace(aside)
+        announce(f"transfer: {exc}; set aside as {aside}, the table is made afresh")
 
 
 def _held_rows(table: Path, groups: list[tuple[list[Path], list[int] | None]], t: dict, out: Path):

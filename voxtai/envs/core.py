@@ -34,6 +34,20 @@ class ResetNeeded(VoxtaiError, gym.error.ResetNeeded):
     """A step of an episode that has already ended."""
 
 
+class InvalidDraws(VoxtaiError, gym.error.Error):
+    """reset(options={"draws": ...}) that the task cannot draw: not numbers, NaN, out of range."""
+
+
+def reset_run(run: TaskRun, mask=None, seed: int | None = None, draws=None) -> None:
+    """run.reset, with a bad `draws` option as gymnasium's error naming it."""
+    try:
+        run.reset(mask, seed=seed, draws=draws)
+    except VoxtaiError as exc:
+        if draws is None:
+            raise
+        raise InvalidDraws(f"options['draws']: {exc}") from None
+
+
 def check_task(task: str) -> str:
     if task not in TASKS:
         raise gym.error.UnregisteredEnv(f"voxtai has no task {task!r}; known: {', '.join(TASKS)}")

@@ -17,7 +17,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from voxtai.envs.core import OnTaskBatch, ResetNeeded, TaskBatch, host
+from voxtai.envs.core import OnTaskBatch, ResetNeeded, TaskBatch, host, reset_run
 
 
 class VoxtaiEnv(OnTaskBatch, gym.Env):
@@ -30,7 +30,7 @@ class VoxtaiEnv(OnTaskBatch, gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)  # the simulation itself is deterministic, as EvoGym's
-        self._batch.run.reset(seed=seed, draws=(options or {}).get("draws"))
+        reset_run(self._batch.run, seed=seed, draws=(options or {}).get("draws"))
         return host(self._batch.run.observe())[0], {}
 
     def step(self, action):

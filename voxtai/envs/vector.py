@@ -23,7 +23,7 @@ import torch
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from voxtai.envs.core import OnTaskBatch, ResetNeeded, TaskBatch, host
+from voxtai.envs.core import OnTaskBatch, ResetNeeded, TaskBatch, host, reset_run
 
 
 class VoxtaiVectorEnv(OnTaskBatch, VectorEnv):
@@ -62,7 +62,7 @@ class VoxtaiVectorEnv(OnTaskBatch, VectorEnv):
                                       f"got {mask.dtype} {mask.shape}")
             mask = torch.from_numpy(mask).to(self._batch.device)
         first = seed[0] if isinstance(seed, (list, tuple)) else seed  # one stream for the copies' draws
-        self._run.reset(mask, seed=first, draws=None if options is None else options.get("draws"))
+        reset_run(self._run, mask, seed=first, draws=None if options is None else options.get("draws"))
         return self._out(self._run.observe()), {}
 
     def step(self, actions):

@@ -110,6 +110,8 @@ class RunConfig:
                           f"shapes {', '.join(f'{r}x{c}' for r, c in shapes)}")
         if self.fitness not in FITNESS_KINDS:
             bad("fitness", f"choose {' or '.join(FITNESS_KINDS)}")
+        if self.task != "Walker-v0" and self.fitness != "paper":
+            bad("fitness", f"is Walker-v0's; {self.task} scores its summed task reward")
         if self.arch not in ARCHES:
             bad("arch", f"choose {' or '.join(ARCHES)}")
         if self.precision not in PRECISIONS:

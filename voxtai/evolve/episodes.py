@@ -49,6 +49,8 @@ class EpisodeConfig:
         if self.steps < 1 or self.action_repeat < 1:
             raise VoxtaiError("episode steps and action repeat must be positive")
         task_architecture(self.controller, self.task)  # validates both names
+        if self.task != DEFAULT_TASK and self.fitness != "paper":
+            raise VoxtaiError(f"fitness {self.fitness!r} is Walker-v0's; {self.task} scores its summed task reward")
 
 
 def task_architecture(controller: str, task: str = DEFAULT_TASK) -> Architecture:

@@ -237,8 +237,8 @@ def _launch_pool(jobs, fn, options, monitor, poll_s) -> list:
     from concurrent.futures.process import BrokenProcessPool
 
     context = multiprocessing.get_context("spawn")  # a fresh interpreter: no forked Taichi or torch state
-    with ProcessPoolExecutor(min(options.workers, len(jobs)) or 1, mp_context=context,
-                             initializer=_one_thread_each) as pool:
+    pool = ProcessPoolExecutor(min(options.workers, len(jobs)) or 1, mp_context=context, initializer=_one_thread_each)
+    try:
         futures = [pool.submit(fn, t) for t in jobs]
         pending = set(futures)
         while pending:
@@ -247,8 +247,6 @@ def _launch_pool(jobs, fn, options, monitor, poll_s) -> list:
                 monitor(jobs)
             failed = [f for f in done if f.exception() is not None]
             if failed:
-                for f in pending:
-                    f.cancel()
                 exc = failed[0].exception()
                 if isinstance(exc, VoxtaiError):
                     raise exc
@@ -257,6 +255,12 @@ def _launch_pool(jobs, fn, options, monitor, poll_s) -> list:
                                       "same command again to continue from the checkpoints") from None
                 raise VoxtaiError(f"a worker failed: {type(exc).__name__}: {exc}") from None
         return [f.result() for f in futures]
+    except BaseException:  # a failure, Ctrl-C or SIGTERM stops the jobs still running, not only the queued
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.terminate()  # its run keeps its last checkpoint (every write is atomic)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _launch_ray(jobs, fn, options, monitor, poll_s) -> list:

@@ -30,6 +30,7 @@ from voxtai.evolve.episodes import EpisodeConfig, Individual, evaluate
 from voxtai.errors import VoxtaiError
 from voxtai.files import atomic_write
 from voxtai.evolve.mutation import mutate_body, mutate_controllers
+from voxtai.runs.machine import ARITHMETIC
 
 ONE_SHOT_CHILDREN = 16
 MAX_BATCH = 4096  # robots per simulator batch (controller weights dominate memory)
@@ -38,7 +39,7 @@ MAX_DISTANCE = 1000  # body mutations per neighbour
 MAX_NEIGHBOURS = 10_000  # per source and distance
 
 CSV_HEADER = ["run", "rep", "generation", "controller", "source_body", "distance", "neighbour",
-              "neighbour_body", "f_original", "f_zero", "f_one", "rel_zero", "rel_one"]
+              "neighbour_body", "f_original", "f_zero", "f_one", "rel_zero", "rel_one", "arithmetic"]
 SourceRows = dict[tuple[str, int, int], list[dict]]  # a table's rows by (run, repetition, generation)
 
 
@@ -186,6 +187,7 @@ def transfer_study(sources: list[Source], distances: list[int], count: int = 20,
             "f_original": src.fitness, "f_zero": f_zero if 0 in shots else float("nan"), "f_one": f_one,
             "rel_zero": _relative(f_zero, src.fitness) if 0 in shots else float("nan"),
             "rel_one": _relative(f_one, src.fitness) if one_shot else float("nan"),
+            "arithmetic": ARITHMETIC,  # the evaluation's (runs/machine.py): tables of arithmetic 1 have no column
         })
     return rows
 
@@ -255,11 +257,19 @@ def _kept_or_computed(sources: list[Source], first_index: int, distances, count:
 
 
 def rows_by_source(path: Path) -> SourceRows:
-    """The rows of a transfer table by source, in table order, every value the text it was written as."""
+    """The rows of a transfer table by source, in table order, every value the text it was written
+    as; one line naming the file when it is not a readable table (damaged, cut, another file)."""
     rows: SourceRows = {}
-    with open(path, newline="") as f:
-        for r in csv.DictReader(f):
-            rows.setdefault((r["run"], int(r["rep"]), int(r["generation"])), []).append(r)
+    try:
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            missing = [c for c in CSV_HEADER[:-1] if c not in (reader.fieldnames or [])]
+            if missing:
+                raise VoxtaiError(f"{path}: not a transfer table (no column(s) {', '.join(missing)})")
+            for r in reader:
+                rows.setdefault((r["run"], int(r["rep"]), int(r["generation"])), []).append(r)
+    except (UnicodeDecodeError, csv.Error, ValueError, TypeError) as exc:
+        raise VoxtaiError(f"{path}: not a readable transfer table ({type(exc).__name__}: {exc})") from None
     return rows
 
 
@@ -269,10 +279,10 @@ def kept_rows(previous: SourceRows, src: Source, index: int, distances, count: i
     fitness, the neighbours this seed and index draw at every distance, in order, and the same
     shots evaluated. None otherwise: another seed, index, distance list or neighbour count draws
     other neighbours. The fitness values are the earlier table's: the same bits as an evaluation
-    now on a machine of the kind that made it (episodes differ in their last bits from one CPU
-    type to another: the README's "Bad input, faults and what is guaranteed")."""
+    now, in the same arithmetic (docs/guarantees.md); rows evaluated in another arithmetic than
+    this voxtai's (a table without an `arithmetic` column: arithmetic 1) are never kept."""
     rows = previous.get((str(src.run), src.rep, src.generation))
-    if rows is None:
+    if rows is None or any(r.get("arithmetic") != str(ARITHMETIC) for r in rows):
         return None
     drawn = [(str(d), str(k), body_to_string(b)) for d in distances
              for k, b in enumerate(_draw(src, seed, index, d, count, one_shot=False)[0])]

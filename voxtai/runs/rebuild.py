@@ -42,7 +42,9 @@ def _same_arrays(path, data: bytes) -> bool:
 def rebuild(run) -> tuple[int, list[Repetition]]:
     """(last generation, repetitions) replayed from the logs of `run` (a runner.Run), or (-1, []) when they hold
     no complete generation. Leaves the directory as the run had it at that generation: logs cut
-    after it, genealogy.csv uncompressed, the saved genomes it implies, and a checkpoint."""
+    after it, genealogy.csv uncompressed and the saved genomes it implies (the caller adds the
+    checkpoint). Nothing is written until every generation has replayed to its rows and every
+    saved genome found is the replayed one: logs that do not replay are refused unchanged."""
     out, cfg = run.out, run.config
     plain = out / "genealogy.csv"
     packed = packed_log(plain)  # the published form
@@ -65,6 +67,7 @@ def rebuild(run) -> tuple[int, list[Repetition]]:
 
     reps = run.new_repetitions()
     why = "so the run cannot be rebuilt from them"
+    missing: dict = {}  # saved genomes the logs imply and the directory lacks, written once all replay
     g_at, f_at = 1, 1  # line indices after the headers
     for generation in range(last + 1):
         size = cfg.reps * per_generation[generation]
@@ -72,9 +75,13 @@ def rebuild(run) -> tuple[int, list[Repetition]]:
 
         def logged_fitness(batches: list[list[Member]]) -> None:
             for m, line in zip((m for b in batches for m in b), logged):
-                row = line.decode().rstrip("\r\n").split(",")
-                m.fitness = float(row[5])
-                m.body_fitness = tuple(float(x) for x in row[9].split(";")) if row[9] else ()
+                row = line.decode(errors="replace").rstrip("\r\n").split(",")
+                try:
+                    m.fitness = float(row[5])
+                    m.body_fitness = tuple(float(x) for x in row[9].split(";")) if row[9] else ()
+                except (IndexError, ValueError):
+                    raise VoxtaiError(f"{plain if plain.exists() else packed}: generation {generation} holds a row "
+                                      f"that is not a genealogy row ({line[:80]!r}), {why}") from None
 
         batches, survived, _ = run.evolution.generation(reps, generation, logged_fitness)
         born = _csv([r for rep, b, s in zip(reps, batches, survived) for r in genealogy_rows(rep, b, s)])
@@ -89,9 +96,11 @@ def rebuild(run) -> tuple[int, list[Repetition]]:
                 path = out / "genomes" / genome_name(rep.index, generation)
                 data = run.champion_bytes(rep, generation)
                 if not path.exists():
-                    atomic_write(path, data)
+                    missing[path] = data
                 elif not _same_arrays(path, data):
                     raise VoxtaiError(f"{path}: differs from the champion the logs replay to, {why}")
+    for path, data in missing.items():
+        atomic_write(path, data)
     atomic_write(fitness_path, b"".join(fitness[:f_at]))
     atomic_write(plain, b"".join(genealogy[:g_at]))
     packed.unlink(missing_ok=True)  # the plain log holds it now

@@ -155,7 +155,12 @@ class Run:
     def extend(self, generations: int) -> bool:
         """Carry the run (finished or not) to `generations`, recorded in config.toml; the next
         `run` continues from its last checkpoint to the same files as a run that asked for that
-        many from the start. Returns False when the run already has that length."""
+        many from the start. Returns False when the run already has that length.
+
+        Everything the continuation needs is checked first, changing nothing when it is refused:
+        the arithmetic, and the state the run continues from (its checkpoint and the logs beside
+        it, or for a run without one the rebuild from its logs). Only then are the new length,
+        its [[extended]] record and the kept end written."""
         cfg = self.config
         if generations < cfg.generations:
             raise VoxtaiError(f"{self.out}: the run has {cfg.generations} generations; it can be continued to "
@@ -168,6 +173,8 @@ class Run:
             if stored != cfg or history != self.history:
                 raise VoxtaiError(f"{self.out}: its config.toml changed while it was opened; run the command again")
             check_arithmetic(self.out, history, self.new_arithmetic)
+            if self._resume_point is None:
+                self._resume_point = self._restore()  # refused before anything changes
             self._keep_end()
             # FINISHED goes before the new length is written: a kill in between leaves a run that
             # simply ends again where it was
@@ -176,6 +183,7 @@ class Run:
             history = History([*history.extensions, Extension(cfg.generations, generations, when)], history.machines)
             atomic_write(self.out / "config.toml", to_toml(longer, history).encode())
         self.config, self.history, self.evolution = longer, history, self._evolution(longer)
+        self._tidy(self._resume_point[0])
         return True
 
     def _keep_end(self) -> None:
@@ -260,9 +268,10 @@ class Run:
         try:
             with self._disk_errors():
                 self.lock.acquire()
-                if self._resume_point is None and not self.finished:
-                    check_arithmetic(self.out, self.history, self.new_arithmetic)
-                    self._resume_point = self._restore()
+                if not self.finished:
+                    if self._resume_point is None:  # (an extension has restored it already)
+                        check_arithmetic(self.out, self.history, self.new_arithmetic)
+                        self._resume_point = self._restore()
                     self._record_machine(self._resume_point[0] + 1)
         except BaseException:
             self.lock.release()

@@ -135,9 +135,34 @@ def load_case(path: str | Path, task: str | None = None) -> Case:
         raise VoxtaiError(f"{name}: the case was recorded on {own}, not {task}")
     task = own or task or "Walker-v0"
     get_task(task)
-    if "draws" in arrays and len(arrays["draws"]):
-        check_draw(task, arrays["draws"], f"{name}: draws")
+    _check_lengths(name, reference)
+    if "draws" in arrays:
+        draws = arrays["draws"]
+        if draws.ndim != 1 or (draws.dtype.kind not in "iuf" and draws.size):
+            raise VoxtaiError(f"{name}: 'draws' has shape {draws.shape} and dtype {draws.dtype}; expected one row "
+                              f"of numbers ({DRAW_NEEDS.get(task, f'{task} draws nothing')})")
+        if len(draws):
+            check_draw(task, draws, f"{name}: draws")
     return Case(name, body, actions, reference, task)
+
+
+DRAW_NEEDS = {"Catcher-v0": "Catcher-v0: its package's x and y offsets in voxels",
+              "BidirectionalWalker-v0": "BidirectionalWalker-v0: its goal x positions in voxels"}
+STEP_FIELDS = ("reward", "done", "terminated", "truncated")  # one row per step; the others one per state
+
+
+def _check_lengths(name: str, reference: dict[str, np.ndarray]) -> None:
+    """The recorded arrays describe one episode: as many states as `pos` (T + 1) and T steps."""
+    pos = reference.get("pos")
+    if pos is None:
+        return
+    states = len(pos)
+    for key, a in reference.items():
+        if key in ("vel", "obs") or key.startswith("pos_") or key in STEP_FIELDS:
+            want = states - 1 if key in STEP_FIELDS else states
+            if len(a) != want:
+                raise VoxtaiError(f"{name}: {key!r} has shape {a.shape}; the case's pos records {states} states, "
+                                  f"so {key} needs {want} rows")
 
 
 def _host(t: torch.Tensor) -> np.ndarray:

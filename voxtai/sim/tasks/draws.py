@@ -35,10 +35,35 @@ def draw(task: str, rng: np.random.Generator) -> np.ndarray:
     return np.zeros(0)
 
 
-def check_draw(task: str, values, name: str = "draws") -> np.ndarray:
-    """A given draw, checked against what the task can draw; one line naming the problem if not."""
-    a = np.asarray(values, dtype=np.float64).reshape(-1)
-    a = a[~np.isnan(a)]
+def as_rows(values, name: str = "draws") -> np.ndarray:
+    """Given draws as a float64 array of one row, or of one row per robot; one line if they are
+    not numbers (strings, a dict, nested lists of unequal length)."""
+    if isinstance(values, (str, bytes, dict)):
+        raise VoxtaiError(f"{name}: a draw is a row of numbers, got {type(values).__name__} {values!r:.60}")
+    try:
+        a = np.asarray(values)
+        if a.dtype.kind not in "iuf" and a.size:
+            raise TypeError(a.dtype)
+        a = a.astype(np.float64)
+    except (TypeError, ValueError):
+        raise VoxtaiError(f"{name}: a draw is a row of numbers, got {values!r:.60}") from None
+    if a.ndim not in (1, 2):
+        raise VoxtaiError(f"{name}: a draw is a row of numbers (or one row per robot), got shape {a.shape}")
+    return a
+
+
+def check_draw(task: str, values, name: str = "draws", padded: bool = False) -> np.ndarray:
+    """A given draw, checked against what the task can draw; one line naming the problem if not.
+    NaN is padding only where `padded` (a batch's rows of unequal length) and only at a row's end;
+    anywhere else it is refused, not dropped."""
+    a = as_rows(values, name)
+    if a.ndim != 1:
+        raise VoxtaiError(f"{name}: one draw is one row of numbers, got shape {a.shape}")
+    if padded:
+        a = a[:len(a) - int(np.argmax(~np.isnan(a[::-1]))) if (~np.isnan(a)).any() else 0]
+    if np.isnan(a).any():
+        raise VoxtaiError(f"{name}: NaN at position {int(np.argmax(np.isnan(a)))} of {a.tolist()}; a draw is "
+                          f"whole numbers of voxels")
     if task not in DRAWING_TASKS:
         if len(a):
             raise VoxtaiError(f"{name}: {task} draws nothing at reset, got {len(a)} values")

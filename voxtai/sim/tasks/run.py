@@ -199,10 +199,12 @@ class TaskRun:
         if given is None:
             new = [task_draws.draw(task, self.rng) for _ in rows]
         else:
-            given = np.atleast_2d(np.asarray(given, dtype=np.float64))
+            given = task_draws.as_rows(given)
+            batch = given.ndim == 2  # one row per robot, NaN padded at their ends
+            given = np.atleast_2d(given)
             if len(given) not in (1, len(rows)):
                 raise VoxtaiError(f"draws: {len(given)} rows for {len(rows)} robots reset")
-            new = [task_draws.check_draw(task, given[min(i, len(given) - 1)]) for i in range(len(rows))]
+            new = [task_draws.check_draw(task, given[min(i, len(given) - 1)], padded=batch) for i in range(len(rows))]
         table = [row[~np.isnan(row)] for row in self.draws]
         for r, d in zip(rows, new):
             table[r] = d
