@@ -2,7 +2,6 @@
 a run that asked for that many generations from the start."""
 
 import lzma
-import os
 import shutil
 import signal
 import subprocess
