@@ -128,3 +128,18 @@ def test_reset_mask_restarts_only_the_chosen_robots():
     assert run.total_reward.tolist() == [0.0, float(total[1])]
     after = run.observe()
     assert torch.equal(after[0], fresh[0]) and torch.equal(after[1], before[1])
+
+
+def test_a_task_run_with_world_inputs_resumes_from_its_checkpoint(tmp_path):
+    """Its genomes are longer than Walker-v0's (the task's world inputs): the checkpoint is read
+    with the task's controller, and the resumed run ends as an unbroken one."""
+    from voxtai.runs.runner import Run
+
+    short = RunConfig(task="UpStepper-v0", reps=1, generations=1, seed=3, population=4, checkpoint_every=1)
+    Run.create(tmp_path / "run", short).run()
+    run = Run.open(tmp_path / "run")
+    assert run.extend(2)
+    run.run()
+    Run.create(tmp_path / "whole", short.replace(generations=2)).run()
+    for name in ("fitness.csv", "genealogy.csv"):
+        assert (tmp_path / "run" / name).read_bytes() == (tmp_path / "whole" / name).read_bytes()

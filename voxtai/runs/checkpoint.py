@@ -27,8 +27,8 @@ import torch
 
 from voxtai.sim.body import N_MATERIALS, validate_body
 from voxtai.evolve.config import RunConfig, from_dict
-from voxtai.control.controllers import Architecture
 from voxtai.errors import VoxtaiError
+from voxtai.evolve.episodes import task_architecture
 from voxtai.evolve.evolution import BODY, CONTROLLER, RANDOM, Member, Repetition
 from voxtai.files import atomic_write, npz_bytes
 
@@ -138,7 +138,7 @@ def load(path: Path, config: RunConfig) -> tuple[int, list[Repetition], dict[str
         r.field(mark, "size", int)
         r.field(mark, "tail_sha256", str)
 
-    arch = Architecture(config.controller)
+    arch = task_architecture(config.controller, config.task)  # the task's world inputs lengthen the genome
     genome = r.array("genome", (n_reps, pop, arch.n_params), "f")
     ints = {k: r.array(k, (n_reps, pop), "i") for k in ("id", "parent", "born", "age")}
     kind = r.array("kind", (n_reps, pop), "i")
