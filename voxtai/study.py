@@ -172,7 +172,13 @@ def _run_study(plan: StudyPlan, out: Path, options, launch_runs: Callable, annou
     groups: dict[str, list[tuple[str, RunConfig]]] = {}
     for name, config in plan.runs:
         groups.setdefault(name.rpartition("/")[0], []).append((name, config))
-    return [_finish(plan.transfer, runs, out, out / prefix, options, announce) for prefix, runs in groups.items()]
+    made = [_finish(plan.transfer, runs, out, out / prefix, options, announce) for prefix, runs in groups.items()]
+    if len(groups) > 1:  # a task panel: the tasks' answers side by side
+        from voxtai.analysis.results import find_runs
+
+        runs = find_runs([out / prefix for prefix in groups])[0]
+        made.append(plot_panel(runs, [prefix for prefix in groups], out / "figures", out))
+    return made
 
 
 def _finish(transfer: dict | None, runs: list[tuple[str, RunConfig]], out: Path, where: Path, options,
@@ -302,14 +308,46 @@ def slice_announcer(label: str, announce: Callable[[str], None]) -> Callable[[fl
 
 
 def plot_results(paths: list[Path], figure_dir: Path, report_dir: Path) -> dict:
-    """The figures and the statistics report from whichever runs and transfer tables `paths` hold."""
+    """The figures and the statistics report from whichever runs and transfer tables `paths` hold;
+    runs of several tasks (a task panel) each task's in `<task>/`, then the panel's summary."""
+    from voxtai.analysis.results import find_runs
+
+    runs, tables = find_runs(paths)
+    tasks = sorted({r.config.task for r in runs}, key=TASK_NAMES.index)
+    if len(tasks) <= 1:
+        return _plot_group(runs, tables, figure_dir, report_dir)
+    figures = []
+    for task in tasks:
+        mine = [r for r in runs if r.config.task == task]
+        homes = {r.path.parent for r in mine}
+        figures += _plot_group(mine, [t for t in tables if any(t.is_relative_to(h) for h in homes)],
+                               figure_dir / task, report_dir / task)["figures"]
+    made = plot_panel(runs, tasks, figure_dir, report_dir)
+    return {"runs": runs, "tables": tables, "figures": figures + made["figures"], **made}
+
+
+def plot_panel(runs, tasks: list[str], figure_dir: Path, report_dir: Path) -> dict:
+    """The task panel's table (panel.md|csv) and summary figure (panel_effects.png|pdf). Walker-v0,
+    when its runs are longer than the panel's (the reproduction study's), is read at the panel's
+    length: the same question at the same generation."""
+    from voxtai.analysis.panel import body_share_rows, effects_figure, panel, write_panel
+
+    tasks = sorted(tasks, key=TASK_NAMES.index)  # EvoGym's order, whichever order a study file lists them in
+    ends = {t: min(r.best.shape[1] for r in runs if r.config.task == t) - 1 for t in tasks}
+    others = [e for t, e in ends.items() if t != "Walker-v0"]
+    last = {"Walker-v0": min(ends["Walker-v0"], max(others))} if "Walker-v0" in ends and others else {}
+    rows = panel(runs, tasks, last)
+    md, csv_path = write_panel(rows, body_share_rows(runs, tasks), report_dir)
+    return {"figures": effects_figure(rows, figure_dir), "report": md, "report_csv": csv_path, "panel": rows}
+
+
+def _plot_group(runs, tables: list[Path], figure_dir: Path, report_dir: Path) -> dict:
     from voxtai.analysis.claims import claims, write_claims
     from voxtai.analysis.figures import all_figures
     from voxtai.analysis.render import champion_strips
-    from voxtai.analysis.results import find_runs, load_transfer
+    from voxtai.analysis.results import load_transfer
     from voxtai.analysis.stats import report, write_report
 
-    runs, tables = find_runs(paths)
     rows = [r for tab in tables for r in load_transfer(tab)]
     figures = all_figures(runs, rows, figure_dir)
     modular_coopt = [r.path for r in runs if r.group == "coopt" and r.config.controller == "modular"]
