@@ -374,9 +374,12 @@ def _launch(jobs, options) -> None:
 
 
 def _job_name(job) -> str:
-    """A job's run directory as its study names it (coopt-modular, coopt-modular/reps000-009)."""
+    """A job's run directory as its study names it (coopt-modular, coopt-modular/reps000-009,
+    UpStepper-v0/coopt-modular)."""
+    from voxtai.sim.worlds import TASK_NAMES
+
     out = Path(job.out)
-    return f"{out.parent.name}/{out.name}" if out.name.startswith("reps") else out.name
+    return f"{out.parent.name}/{out.name}" if out.name.startswith("reps") or out.parent.name in TASK_NAMES else out.name
 
 
 def _job_log_lines(jobs):
@@ -395,8 +398,9 @@ def _job_log_lines(jobs):
             if done[t.out] and t.out not in first:
                 first[t.out] = (now, done[t.out])
 
-        def followed(t) -> bool:  # seen running here, and no end line yet
-            return t.out in first and t.out not in ended and first[t.out][1] <= t.config["generations"]
+        def followed(t) -> bool:  # seen moving here (not only holding generations from before), no end line yet
+            return (t.out in first and t.out not in ended and first[t.out][1] <= t.config["generations"]
+                    and done[t.out] > first[t.out][1])
 
         def just_ended(t) -> bool:
             return followed(t) and done[t.out] > t.config["generations"]
