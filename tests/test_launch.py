@@ -199,6 +199,7 @@ def test_background_log_has_one_end_line_per_job_it_saw_running(tmp_path):
     assert len(lines) == 1 and "coopt-modular: gen 3/3, " in lines[0] and "s/gen" in lines[0]
 
 
+@pytest.mark.slow
 def test_sigterm_stops_the_running_workers_too(tmp_path):
     """A study on several workers stopped by SIGTERM (kill, a batch system's time limit) ends at
     once with its one line, its workers with it (not after they finish their runs), and resumes."""

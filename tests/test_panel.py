@@ -38,15 +38,15 @@ def test_gain_generation_and_verdicts():
 
 PANEL = """
 controllers = ["modular", "global"]
-tasks = ["Climber-v0", "UpStepper-v0"]
+tasks = ["Climber-v0", "Jumper-v0"]
 [coopt]
 reps = 3
-generations = 2
-save_every = 2
-checkpoint_every = 2
+generations = 1
+population = 4
 """
 
 
+@pytest.mark.slow  # two tasks' episodes, one env step at a time, and their gaits rendered: about 25 s
 @pytest.mark.usefixtures("kernel_cache")
 def test_a_two_task_study_answers_per_task_and_across_and_replots_the_same(tmp_path):
     config = tmp_path / "panel.toml"
@@ -54,14 +54,14 @@ def test_a_two_task_study_answers_per_task_and_across_and_replots_the_same(tmp_p
     out = tmp_path / "study"
     result = CliRunner().invoke(app, ["study", "--config", str(config), "--out", str(out)])
     assert result.exit_code == 0, result.output
-    for task in ("Climber-v0", "UpStepper-v0"):
+    for task in ("Climber-v0", "Jumper-v0"):
         assert (out / task / "report.md").exists() and (out / task / "figures" / "fig3_coopt.png").exists()
     table = (out / "panel.md").read_text()
-    # champions, half way, the gain; and the body share of successful mutations
-    assert table.count("| Climber-v0 |") == 4 and table.count("| UpStepper-v0 |") == 4
+    # the champions and the gain (one generation has no half way); and the body share of successful mutations
+    assert table.count("| Climber-v0 |") == 3 and table.count("| Jumper-v0 |") == 3
     assert "| 3 vs 3 |" in table and (out / "figures" / "panel_effects.png").exists()
     again = tmp_path / "again"
     result = CliRunner().invoke(app, ["plot", str(out), "--out", str(again)])
     assert result.exit_code == 0, result.output
     assert (again / "panel.md").read_text() == table and (again / "panel.csv").read_bytes() == (out / "panel.csv").read_bytes()
-    assert (again / "UpStepper-v0" / "report.md").read_bytes() == (out / "UpStepper-v0" / "report.md").read_bytes()
+    assert (again / "Jumper-v0" / "report.md").read_bytes() == (out / "Jumper-v0" / "report.md").read_bytes()

@@ -4,16 +4,12 @@ line naming the problem, with the run directory's bytes compared before and afte
 damaged table, set aside and the study finishing as a fresh one)."""
 
 import lzma
-import re
 import shutil
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from typer.testing import CliRunner
-
-from voxtai.cli import app
 from voxtai.errors import VoxtaiError
 from voxtai.evolve.config import RunConfig
 from voxtai.publish import publish
@@ -90,29 +86,6 @@ def test_an_extension_without_a_checkpoint_rebuilds_then_grows(finished, tmp_pat
         assert (out / name).read_bytes() == (whole / name).read_bytes(), name
 
 
-def test_a_damaged_previous_transfer_table_is_set_aside_and_the_study_finishes_as_a_fresh_one(tmp_path):
-    from test_study import TINY
-
-    config = tmp_path / "tiny.toml"
-    config.write_text(TINY)
-    fresh = tmp_path / "fresh"
-    assert CliRunner().invoke(app, ["study", "--config", str(config), "--out", str(fresh)]).exit_code == 0
-    study = tmp_path / "study"
-    shutil.copytree(fresh, study)
-    table = study / "transfer" / "transfer.csv"
-    table.unlink()  # as a study killed while it made the table again leaves it
-    (study / "transfer" / "previous.csv").write_bytes(np.random.default_rng(0).bytes(4096))
-    result = CliRunner().invoke(app, ["study", "--config", str(config), "--out", str(study)])
-    assert result.exit_code == 0, result.output
-    said = "".join(result.output.split())  # rich wraps long lines, within paths too
-    assert "previous.csv:notareadabletransfertable" in said and "setasideas" in said
-    assert (study / "transfer" / "previous.csv.unreadable").exists()
-    def runs_by_name(text: str) -> str:  # a table names its runs by path: this study's or the fresh one's
-        return re.sub(r"^[^,]*/(?=(coopt|fixed)-)", "", text, flags=re.M)
-
-    assert runs_by_name(table.read_text()) == runs_by_name((fresh / "transfer" / "transfer.csv").read_text())
-
-
 def _forged(tmp_path: Path, source: Path, **changes) -> Path:
     with np.load(source) as data:
         arrays = {k: data[k] for k in data.files}
@@ -165,24 +138,3 @@ def test_evaluate_refuses_walker_options_on_other_tasks(capsys):
     with pytest.raises(VoxtaiError, match="fitness"):
         RunConfig(task="Thrower-v0", fitness="code").validate()
 
-
-def test_transfer_rows_of_another_arithmetic_are_never_kept(tmp_path):
-    from test_study import TINY
-
-    from voxtai.experiments.transfer import kept_rows, load_sources, rows_by_source
-
-    config = tmp_path / "tiny.toml"
-    config.write_text(TINY)
-    study = tmp_path / "study"
-    assert CliRunner().invoke(app, ["study", "--config", str(config), "--out", str(study)]).exit_code == 0
-    table = study / "transfer" / "transfer.csv"
-    sources = load_sources(study / "coopt-modular", [1, 2])
-
-    def kept(path: Path) -> int:
-        held = rows_by_source(path)
-        return sum(kept_rows(held, s, i, [1], 2, (0, 1), 0) is not None for i, s in enumerate(sources))
-
-    assert kept(table) == len(sources) == 4
-    old = tmp_path / "arithmetic-1.csv"  # the same table as arithmetic 1 wrote it: no arithmetic column
-    old.write_text("".join(line.rsplit(",", 1)[0] + "\n" for line in table.read_text().splitlines()))
-    assert kept(old) == 0

@@ -176,6 +176,47 @@ def test_a_study_whose_generations_grew_carries_its_runs_on_and_redoes_a_stale_t
     assert result.exit_code == 1 and "holds 3 generations" in result.output and "never cut" in result.output
 
 
+def test_a_damaged_previous_transfer_table_is_set_aside_and_the_study_finishes_as_a_fresh_one(tiny_study, tmp_path):
+    """As a study killed while it made its table again leaves it, with previous.csv's bytes lost."""
+    import re
+    import shutil
+
+    import numpy as np
+
+    config, fresh = tiny_study
+    study = tmp_path / "study"
+    shutil.copytree(fresh, study)
+    table = study / "transfer" / "transfer.csv"
+    table.unlink()
+    (study / "transfer" / "previous.csv").write_bytes(np.random.default_rng(0).bytes(4096))
+    result = CliRunner().invoke(app, ["study", "--config", str(config), "--out", str(study)])
+    assert result.exit_code == 0, result.output
+    said = "".join(result.output.split())  # rich wraps long lines, within paths too
+    assert "previous.csv:notareadabletransfertable" in said and "setasideas" in said
+    assert (study / "transfer" / "previous.csv.unreadable").exists()
+    def runs_by_name(text: str) -> str:  # a table names its runs by path: this study's or the fresh one's
+        return re.sub(r"^[^,]*/(?=(coopt|fixed)-)", "", text, flags=re.M)
+
+    assert runs_by_name(table.read_text()) == runs_by_name((fresh / "transfer" / "transfer.csv").read_text())
+
+
+def test_transfer_rows_of_another_arithmetic_are_never_kept(tiny_study, tmp_path):
+    from voxtai.experiments.transfer import kept_rows, load_sources, rows_by_source
+
+    _, study = tiny_study
+    table = study / "transfer" / "transfer.csv"
+    sources = load_sources(study / "coopt-modular", [1, 2])
+
+    def kept(path: Path) -> int:
+        held = rows_by_source(path)
+        return sum(kept_rows(held, s, i, [1], 2, (0, 1), 0) is not None for i, s in enumerate(sources))
+
+    assert kept(table) == len(sources) == 4
+    old = tmp_path / "arithmetic-1.csv"  # the same table as arithmetic 1 wrote it: no arithmetic column
+    old.write_text("".join(line.rsplit(",", 1)[0] + "\n" for line in table.read_text().splitlines()))
+    assert kept(old) == 0
+
+
 def test_publish_refuses_what_it_cannot_copy(tiny_study, tmp_path):
     _, out = tiny_study
     result = CliRunner().invoke(app, ["publish", str(out), "--out", str(tmp_path / "p"), "--generation", "1"])

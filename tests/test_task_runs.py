@@ -131,11 +131,11 @@ def test_reset_mask_restarts_only_the_chosen_robots():
 
 
 def test_a_task_run_with_world_inputs_resumes_from_its_checkpoint(tmp_path):
-    """Its genomes are longer than Walker-v0's (the task's world inputs): the checkpoint is read
-    with the task's controller, and the resumed run ends as an unbroken one."""
+    """Its genomes are longer than Walker-v0's (the task's world inputs, Jumper-v0's floor sight):
+    the checkpoint is read with the task's controller, and the resumed run ends as an unbroken one."""
     from voxtai.runs.runner import Run
 
-    short = RunConfig(task="UpStepper-v0", reps=1, generations=1, seed=3, population=4, checkpoint_every=1)
+    short = RunConfig(task="Jumper-v0", reps=1, generations=1, seed=3, population=2, checkpoint_every=1)
     Run.create(tmp_path / "run", short).run()
     run = Run.open(tmp_path / "run")
     assert run.extend(2)
