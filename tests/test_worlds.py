@@ -74,3 +74,20 @@ def test_terrain_cell_counts_are_a_summed_area_table():
 def test_unknown_task_lists_the_known_ones():
     with pytest.raises(VoxtaiError, match="known tasks: Walker-v0, UpStepper-v0"):
         load_world("Walker-v9")
+
+
+def test_no_world_has_a_rigid_voxel_on_a_fixed_point():
+    """The kernel computes the pinned voxels' boxes once per call (kernels.pinned_boxes): their
+    corners are fixed points, which only a rigid voxel's ±3 % projection could move (it has no
+    fixed check in EvoGym), and no world puts a rigid voxel on a fixed point."""
+    from voxtai.sim.body import FIXED, RIGID, named_body
+    from voxtai.sim.mesh import build_mesh
+    from voxtai.sim.scene import combine
+    from voxtai.sim.worlds import TASK_NAMES, load_world
+
+    for task in TASK_NAMES:
+        world = load_world(task)
+        mesh = combine(build_mesh(named_body("biped"), "biped", world.robot_cell), world).mesh
+        fixed = set(mesh.voxel_points[mesh.voxel_material == FIXED].reshape(-1).tolist())
+        rigid = set(mesh.voxel_points[mesh.voxel_material == RIGID].reshape(-1).tolist())
+        assert not fixed & rigid, task

@@ -303,6 +303,42 @@ def surface_pairs(pair_bits: tmpl, surface: tmpl, n_surf, VP: tmpl, VRC: tmpl):
 
 
 @ti.func
+def surface_boxes(P: tmpl, box: tmpl, surface: tmpl, first, last, VP: tmpl):
+    """box[ix] = (x_lo, y_lo, x_hi, y_hi) of surface voxel surface[ix], for first <= ix < last."""
+    for ix in range(first, last):
+        v = surface[ix]
+        lo = ti.Vector([1e30, 1e30])
+        hi = ti.Vector([-1e30, -1e30])
+        for j in ti.static(range(4)):
+            p = point(P, VP[v, j])
+            lo = ti.min(lo, p)
+            hi = ti.max(hi, p)
+        box[ix, 0], box[ix, 1], box[ix, 2], box[ix, 3] = lo[0], lo[1], hi[0], hi[1]
+
+
+@ti.func
+def chunk_boxes(box: tmpl, nv, first, last, n_surf):
+    """The boxes of chunks first <= c < last of the surface list (CHUNK voxels each), in box rows nv + c."""
+    for c in range(first, last):
+        lo = ti.Vector([1e30, 1e30])
+        hi = ti.Vector([-1e30, -1e30])
+        for iy in range(c * CHUNK, ti.min(c * CHUNK + CHUNK, n_surf)):
+            lo = ti.min(lo, ti.Vector([box[iy, 0], box[iy, 1]]))
+            hi = ti.max(hi, ti.Vector([box[iy, 2], box[iy, 3]]))
+        box[nv + c, 0], box[nv + c, 1], box[nv + c, 2], box[nv + c, 3] = lo[0], lo[1], hi[0], hi[1]
+
+
+@ti.func
+def pinned_boxes(P: tmpl, box: tmpl, surface: tmpl, n_move, n_surf, nv, VP: tmpl):
+    """The boxes of the pinned surface voxels (after the first n_move) and of the chunks that hold
+    only them, once per call: their corners are fixed points, which nothing moves (no world has a
+    rigid voxel on a fixed point, whose ±3 % projection would: test_worlds.py), so these are the
+    values every substep computed."""
+    surface_boxes(P, box, surface, n_move, n_surf, VP)
+    chunk_boxes(box, nv, (n_move + CHUNK - 1) // CHUNK, (n_surf + CHUNK - 1) // CHUNK, n_surf)
+
+
+@ti.func
 def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move, n, nv, VP: tmpl, VF: tmpl,
              VRC: tmpl, VB: tmpl, pair_bits: tmpl, cand: tmpl, walker: tmpl, scene: tmpl, ter_geom: tmpl,
              ter_flags: tmpl, ter_cells: tmpl):
@@ -333,23 +369,9 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
     """
     for j in range(2 * n):
         C[j] = 0.0
-    for ix in range(n_surf):
-        v = surface[ix]
-        lo = ti.Vector([1e30, 1e30])
-        hi = ti.Vector([-1e30, -1e30])
-        for j in ti.static(range(4)):
-            p = point(P, VP[v, j])
-            lo = ti.min(lo, p)
-            hi = ti.max(hi, p)
-        box[ix, 0], box[ix, 1], box[ix, 2], box[ix, 3] = lo[0], lo[1], hi[0], hi[1]
-    if ti.static(scene):  # each chunk's box, in the rows after the entry's voxels
-        for c in range((n_surf + CHUNK - 1) // CHUNK):
-            lo = ti.Vector([1e30, 1e30])
-            hi = ti.Vector([-1e30, -1e30])
-            for iy in range(c * CHUNK, ti.min(c * CHUNK + CHUNK, n_surf)):
-                lo = ti.min(lo, ti.Vector([box[iy, 0], box[iy, 1]]))
-                hi = ti.max(hi, ti.Vector([box[iy, 2], box[iy, 3]]))
-            box[nv + c, 0], box[nv + c, 1], box[nv + c, 2], box[nv + c, 3] = lo[0], lo[1], hi[0], hi[1]
+    surface_boxes(P, box, surface, 0, n_move, VP)  # the pinned voxels' boxes never change (pinned_boxes)
+    if ti.static(scene):
+        chunk_boxes(box, nv, 0, (n_move + CHUNK - 1) // CHUNK, n_surf)
     overlaps = 0
     k = 0  # pair index, in the loops' order
     for ix in range(n_move):
@@ -798,6 +820,8 @@ def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, 
             V[2 * i + k] = state[VEL, b, i, k]
             U[2 * i + k] = state[VEL_TRUE, b, i, k]
             Q[2 * i + k] = state[POS_LAST, b, i, k]
+    if ti.static(scene):
+        pinned_boxes(P, box, surface, n_move, n_surf, nv, VP)
     for e in range(ne):  # actuator goals (spec §3.3)
         a0 = edges[b, e, 2]
         g = EL0[e]
