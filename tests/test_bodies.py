@@ -126,16 +126,24 @@ def test_world_inputs_of_a_package_task():
 def test_a_large_world_keeps_each_entry_to_itself():
     """Climber-v1's pipe (300 points) puts the entries' working state in global scratch rows
     (kernels.advance's `spilled`): a robot steps the same bits alone as beside other robots, and
-    the pipe, pinned by fixed voxels, keeps its fixed corners where they were built."""
+    the pipe, pinned by fixed voxels, keeps its fixed corners where they were built. The kernel
+    skips the pipe's 415 inert springs (mesh.inert_edges): with every spring simulated the bits
+    are the same."""
     biped, worm = np.array([[3, 3, 3], [3, 0, 3]]), np.array([[4, 4, 4, 4]])
     together = BatchSim([worm, biped, worm], task="Climber-v1")
     alone = BatchSim([biped], task="Climber-v1")
+    every_spring = BatchSim([biped], task="Climber-v1")
+    counts = every_spring.topology.counts
+    assert counts[0, 1] - counts[0, 6] == 415
+    counts[:, 6] = counts[:, 1]
     assert together.spilled and alone.spilled
     rng = np.random.default_rng(1)
     for _ in range(4):
         a = rng.uniform(0.6, 1.6, 5)  # the biped's 5 actuators; the worm's 4
         together.step([a[:4], a, a[:4]])
         alone.step([a])
+        every_spring.step([a])
+    assert torch.equal(alone.state, every_spring.state)
     pipe = together.gather_points(together.pos, together.body_points("pipe"))[1]
     assert torch.equal(pipe, alone.gather_points(alone.pos, alone.body_points("pipe"))[0])
     assert torch.equal(together.pos[1, :12], alone.pos[0, :12])

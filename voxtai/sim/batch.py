@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from voxtai.sim.mesh import side_flags
+from voxtai.sim.mesh import inert_edges, side_flags
 
 if TYPE_CHECKING:
     from voxtai.sim.scene import Scene
@@ -29,8 +29,10 @@ class Topology:
     step at small batches). The named fields below are views into the tables; the robot's points
     and voxels come first in them."""
 
-    counts: torch.Tensor  # (B, 6) i32: points, edges, voxels, actuators; the robot's points, voxels
-    edges: torch.Tensor  # (B, NE, 4) i32: ends a, b; driving actuators (-1 = none)
+    counts: torch.Tensor  # (B, 7) i32: points, edges, voxels, actuators; the robot's points, voxels; live edges
+    # (B, NE, 4) i32: ends a, b; driving actuators (-1 = none). The live edges first, in the mesh's
+    # order, then the inert ones (mesh.inert_edges), which the kernel never reads.
+    edges: torch.Tensor
     edge_params: torch.Tensor  # (B, NE, 2) real: stiffness, build length
     voxels: torch.Tensor  # (B, NV, 16) i32: corners, sides, side flags, row, col, material, body
     rest_pos: torch.Tensor  # (B, NP, 2) real, the start positions
@@ -41,6 +43,7 @@ class Topology:
     n_actuators = property(lambda t: t.counts[:, 3])
     n_points = property(lambda t: t.counts[:, 4])  # the robot's
     n_voxels = property(lambda t: t.counts[:, 5])
+    n_live_edges = property(lambda t: t.counts[:, 6])
     edge_ends = property(lambda t: t.edges[..., 0:2])
     edge_act = property(lambda t: t.edges[..., 2:4])
     edge_k = property(lambda t: t.edge_params[..., 0])
@@ -58,8 +61,9 @@ def pack(scenes: list[Scene], device: torch.device, dtype: torch.dtype) -> Topol
     n_p = max(m.n_points for m in meshes)
     n_e = max(m.n_edges for m in meshes)
     n_v = max(m.n_voxels for m in meshes)
-    counts = np.array([[m.n_points, m.n_edges, m.n_voxels, m.n_actuators, s.robot_points, s.robot_voxels]
-                       for m, s in zip(meshes, scenes)], np.int32)
+    inert = [inert_edges(m) for m in meshes]
+    counts = np.array([[m.n_points, m.n_edges, m.n_voxels, m.n_actuators, s.robot_points, s.robot_voxels,
+                        m.n_edges - np.count_nonzero(i)] for m, s, i in zip(meshes, scenes, inert)], np.int32)
     edges = np.zeros((b, n_e, 4), np.int32)
     edges[..., 2:] = -1
     edge_params = np.zeros((b, n_e, 2))
@@ -68,12 +72,15 @@ def pack(scenes: list[Scene], device: torch.device, dtype: torch.dtype) -> Topol
     rest_pos = np.zeros((b, n_p, 2))
     for r, (m, s) in enumerate(zip(meshes, scenes)):
         ne, nv = m.n_edges, m.n_voxels
-        edges[r, :ne, 0:2] = m.edge_ends
-        edges[r, :ne, 2:4] = m.edge_actuators
-        edge_params[r, :ne, 0] = m.edge_k
-        edge_params[r, :ne, 1] = m.edge_l0
+        order = np.argsort(inert[r], kind="stable")  # live edges first, each group in the mesh's order
+        slot = np.empty(ne, np.int64)
+        slot[order] = np.arange(ne)
+        edges[r, :ne, 0:2] = m.edge_ends[order]
+        edges[r, :ne, 2:4] = m.edge_actuators[order]
+        edge_params[r, :ne, 0] = m.edge_k[order]
+        edge_params[r, :ne, 1] = m.edge_l0[order]
         voxels[r, :nv, VOX_POINTS:VOX_POINTS + 4] = m.voxel_points
-        voxels[r, :nv, VOX_EDGES:VOX_EDGES + 4] = m.voxel_edges
+        voxels[r, :nv, VOX_EDGES:VOX_EDGES + 4] = slot[m.voxel_edges]
         voxels[r, :nv, VOX_FLAGS:VOX_FLAGS + 4] = side_flags(m)
         voxels[r, :nv, VOX_INFO:VOX_INFO + 2] = m.voxel_cell
         voxels[r, :nv, VOX_INFO + 2] = m.voxel_material

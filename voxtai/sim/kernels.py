@@ -19,7 +19,7 @@ Global arrays are torch tensors passed as ndarrays, a few tables rather than one
 quantity because each argument costs Python time on every launch (B robots, padded; the counts
 say what is real):
   state   (4, B, NP, 2)  pos, vel (RK4 velocity), vel_true (finite difference), pos_last
-  counts  (B, 6) i32     points, edges, voxels, actuators of the entry; the robot's points, voxels
+  counts  (B, 7) i32     points, edges, voxels, actuators of the entry; the robot's points, voxels; live edges
   edges   (B, NE, 4) i32 ends a, b, driving actuators (-1 = none); (B, NE, 2) stiffness, build length
   voxels  (B, NV, 16) i32 corners TL,TR,BR,BL; sides top,right,bottom,left; side flags (bit 0
           surface, bit 1 stored against the outward cycle); row, col, material; body (0 = robot)
@@ -768,7 +768,7 @@ def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, 
     COM taken from metrics (the previous step's COM, or the reset's, summed in the same order). A
     robot that turns unstable is ended at once with EvoGym's penalty, and the caller puts back the
     state it had at the start of the step (BatchSim.step)."""
-    n, ne, nv, n_robot = counts[b, 0], counts[b, 1], counts[b, 2], counts[b, 4]
+    n, ne, nv, n_robot = counts[b, 0], counts[b, 6], counts[b, 2], counts[b, 4]  # ne: the live edges (batch.pack)
     if ti.static(spilled):  # scratch rows hold the last call's values
         for j in range(2 * n):
             FX[j] = 0

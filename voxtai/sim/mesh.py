@@ -205,6 +205,23 @@ def object_mesh(body: np.ndarray, origin: tuple[int, int]) -> Mesh:
     )
 
 
+def inert_edges(mesh: Mesh) -> np.ndarray:
+    """(n_edges,) bool: the springs whose force no moving point ever feels, which the kernel skips.
+
+    A fixed point is not frozen inside EvoGym's RK4 stages (spec §3.4): its stage positions follow
+    its forces, and the springs from it to moving points see them. So a spring between two fixed
+    points still matters where one end also has a spring to a moving point (its force is in that
+    end's stage positions); only a spring whose ends both touch fixed points alone is inert."""
+    fixed = np.zeros(mesh.n_points, bool)
+    fixed[mesh.voxel_points[mesh.voxel_material == FIXED].reshape(-1)] = True
+    a, b = mesh.edge_ends[:, 0], mesh.edge_ends[:, 1]
+    near_moving = np.zeros(mesh.n_points, bool)
+    moves = ~(fixed[a] & fixed[b])
+    near_moving[a[moves]] = True
+    near_moving[b[moves]] = True
+    return ~near_moving[a] & ~near_moving[b]
+
+
 def side_flags(mesh: Mesh) -> np.ndarray:
     """Per voxel side: bit 0 a surface side, bit 1 its edge stored against the outward cycle
     (side s runs from corner s to corner s+1: TL, TR, BR, BL), as the kernels read them."""
