@@ -127,15 +127,16 @@ def test_a_large_world_keeps_each_entry_to_itself():
     """Climber-v1's pipe (300 points) puts the entries' working state in global scratch rows
     (kernels.advance's `spilled`): a robot steps the same bits alone as beside other robots, and
     the pipe, pinned by fixed voxels, keeps its fixed corners where they were built. The kernel
-    skips the pipe's 415 inert springs (mesh.inert_edges): with every spring simulated the bits
-    are the same."""
+    skips the pipe's 415 inert springs (mesh.inert_edges) and integrates 140 of its 330 points
+    (mesh.integrated_points): with every spring and every point simulated the bits are the same."""
     biped, worm = np.array([[3, 3, 3], [3, 0, 3]]), np.array([[4, 4, 4, 4]])
     together = BatchSim([worm, biped, worm], task="Climber-v1")
     alone = BatchSim([biped], task="Climber-v1")
     every_spring = BatchSim([biped], task="Climber-v1")
-    counts = every_spring.topology.counts
-    assert counts[0, 1] - counts[0, 6] == 415
-    counts[:, 6] = counts[:, 1]
+    t = every_spring.topology
+    assert t.counts[0, 1] - t.counts[0, 6] == 415 and t.counts[0, 0] - t.counts[0, 7] == 190
+    t.counts[:, 6], t.counts[:, 7] = t.counts[:, 1], t.counts[:, 0]
+    t.points[:] = torch.arange(t.points.shape[1], dtype=t.points.dtype)
     assert together.spilled and alone.spilled
     rng = np.random.default_rng(1)
     for _ in range(4):

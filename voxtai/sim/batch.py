@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from voxtai.sim.mesh import inert_edges, side_flags
+from voxtai.sim.mesh import inert_edges, integrated_points, side_flags
 
 if TYPE_CHECKING:
     from voxtai.sim.scene import Scene
@@ -29,12 +29,16 @@ class Topology:
     step at small batches). The named fields below are views into the tables; the robot's points
     and voxels come first in them."""
 
-    counts: torch.Tensor  # (B, 7) i32: points, edges, voxels, actuators; the robot's points, voxels; live edges
+    # (B, 8) i32: points, edges, voxels, actuators; the robot's points, voxels; live edges, integrated points
+    counts: torch.Tensor
     # (B, NE, 4) i32: ends a, b; driving actuators (-1 = none). The live edges first, in the mesh's
     # order, then the inert ones (mesh.inert_edges), which the kernel never reads.
     edges: torch.Tensor
     edge_params: torch.Tensor  # (B, NE, 2) real: stiffness, build length
     voxels: torch.Tensor  # (B, NV, 16) i32: corners, sides, side flags, row, col, material, body
+    # (B, NP) i32: the integrated points (mesh.integrated_points) in ascending order, then the others
+    # (fixed points deeper in a world, which keep their positions: the kernel's point loops skip them)
+    points: torch.Tensor
     rest_pos: torch.Tensor  # (B, NP, 2) real, the start positions
 
     n_scene_points = property(lambda t: t.counts[:, 0])
@@ -44,6 +48,7 @@ class Topology:
     n_points = property(lambda t: t.counts[:, 4])  # the robot's
     n_voxels = property(lambda t: t.counts[:, 5])
     n_live_edges = property(lambda t: t.counts[:, 6])
+    n_integrated = property(lambda t: t.counts[:, 7])
     edge_ends = property(lambda t: t.edges[..., 0:2])
     edge_act = property(lambda t: t.edges[..., 2:4])
     edge_k = property(lambda t: t.edge_params[..., 0])
@@ -62,8 +67,11 @@ def pack(scenes: list[Scene], device: torch.device, dtype: torch.dtype) -> Topol
     n_e = max(m.n_edges for m in meshes)
     n_v = max(m.n_voxels for m in meshes)
     inert = [inert_edges(m) for m in meshes]
+    integrated = [integrated_points(m) for m in meshes]
     counts = np.array([[m.n_points, m.n_edges, m.n_voxels, m.n_actuators, s.robot_points, s.robot_voxels,
-                        m.n_edges - np.count_nonzero(i)] for m, s, i in zip(meshes, scenes, inert)], np.int32)
+                        m.n_edges - np.count_nonzero(i), np.count_nonzero(p)]
+                       for m, s, i, p in zip(meshes, scenes, inert, integrated)], np.int32)
+    points = np.zeros((b, n_p), np.int32)
     edges = np.zeros((b, n_e, 4), np.int32)
     edges[..., 2:] = -1
     edge_params = np.zeros((b, n_e, 2))
@@ -86,9 +94,10 @@ def pack(scenes: list[Scene], device: torch.device, dtype: torch.dtype) -> Topol
         voxels[r, :nv, VOX_INFO + 2] = m.voxel_material
         voxels[r, :nv, VOX_BODY] = s.voxel_body
         rest_pos[r, : m.n_points] = m.pos
+        points[r, : m.n_points] = np.argsort(~integrated[r], kind="stable")
 
     def on_device(a, real=False):
         return torch.from_numpy(a).to(device=device, dtype=dtype if real else torch.int32).contiguous()
 
     return Topology(on_device(counts), on_device(edges), on_device(edge_params, True), on_device(voxels),
-                    on_device(rest_pos, True))
+                    on_device(points), on_device(rest_pos, True))

@@ -19,7 +19,8 @@ Global arrays are torch tensors passed as ndarrays, a few tables rather than one
 quantity because each argument costs Python time on every launch (B robots, padded; the counts
 say what is real):
   state   (4, B, NP, 2)  pos, vel (RK4 velocity), vel_true (finite difference), pos_last
-  counts  (B, 7) i32     points, edges, voxels, actuators of the entry; the robot's points, voxels; live edges
+  counts  (B, 8) i32     points, edges, voxels, actuators of the entry; the robot's points, voxels; live
+                         edges; integrated points
   edges   (B, NE, 4) i32 ends a, b, driving actuators (-1 = none); (B, NE, 2) stiffness, build length
   voxels  (B, NV, 16) i32 corners TL,TR,BR,BL; sides top,right,bottom,left; side flags (bit 0
           surface, bit 1 stored against the outward cycle); row, col, material; body (0 = robot)
@@ -126,6 +127,16 @@ def point(m: tmpl, i):
 def set_point(m: tmpl, i, v):
     m[2 * i] = v[0]
     m[2 * i + 1] = v[1]
+
+
+@ti.func
+def coordinate(L: tmpl, k, listed: tmpl):
+    """The k-th coordinate of the integrated points: 2 L[k // 2] + k % 2 where they are `listed`
+    (L: the entry's Topology.points), k itself where every point is integrated."""
+    j = k
+    if ti.static(listed):
+        j = 2 * L[k >> 1] + (k & 1)
+    return j
 
 
 @ti.func
@@ -498,14 +509,15 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
 
 @ti.func
 def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne, EA: tmpl, EB: tmpl,
-                 EK: tmpl, rest: tmpl, goal: tmpl, first):
+                 EK: tmpl, rest: tmpl, goal: tmpl, first, L: tmpl, n_int, listed: tmpl):
     """F(stage P, stage V) in EvoGym's order: springs (every edge's first end, then every
     edge's second end), drag, gravity, contacts, the y<0 plane.
 
     The spring loop has no scatter and writes its x and y parts to separate arrays (SX, SY), so
     it vectorises; the scatters that follow keep the order. In the first RK4 stage the stage
     positions are the substep's positions, so the same edge lengths also move the rest lengths
-    towards the actuator goals (spec §3.3) before the springs use them."""
+    towards the actuator goals (spec §3.3) before the springs use them. F is complete for the
+    n_int integrated points (coordinate()); the others' is never read."""
     for e in range(ne):
         u = point(SP, EA[e]) - point(SP, EB[e])
         d = length(u)
@@ -524,12 +536,16 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
         ib = EB[e]
         F[2 * ib] += SX[e]
         F[2 * ib + 1] += SY[e]
-    for j in range(2 * n):
+    for k in range(2 * n_int):
+        j = coordinate(L, k, listed)
         f = F[j] + SV[j] * (-DRAG)
         if j % 2 == 1:
             f += 1.0 * (-GRAVITY)
         F[j] = f + C[j]
-    for i in range(n):  # the y < 0 plane beyond the track (its tanh would stop the loop above vectorising)
+    for k in range(n_int):  # the y < 0 plane beyond the track (its tanh would stop the loop above vectorising)
+        i = k
+        if ti.static(listed):
+            i = L[k]
         if SP[2 * i + 1] < 0:
             normal = SP[2 * i + 1] * (-K_GROUND_PLANE)
             F[2 * i + 1] += normal
@@ -670,8 +686,8 @@ LOCAL_ORDER = ("rigid", "surface", "LO2", "HI2", "hits", "FX", "pair_bits", "can
 def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.template(), serial: ti.template(),
             threads: ti.template(), max_points: ti.template(), max_edges: ti.template(), max_voxels: ti.template(),
             walker: ti.template(), scene: ti.template(), spilled: ti.template(), actions: arr, state: arr,
-            status: arr, metrics: arr, counts: arr, edges: arr, edge_params: arr, voxels: arr, ter_geom: arr,
-            ter_flags: arr, ter_cells: arr, reals: arr, ints: arr, box: arr):
+            status: arr, metrics: arr, counts: arr, edges: arr, edge_params: arr, voxels: arr, points: arr,
+            ter_geom: arr, ter_flags: arr, ter_cells: arr, reals: arr, ints: arr, box: arr):
     """Advance every unfinished robot by up to n_steps env steps with its held `actions`
     (advance_entry); `spilled` keeps each entry's working state in the flat global scratch arrays
     `reals` (B x 18 rows of max(2 NP, NE)), `ints` (B x 6 rows of max(4 NV, 2 NP, NE)) and `box`
@@ -703,7 +719,7 @@ def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.
                 box_row = box.shape[0] // n_entries
                 advance_entry(b, n_steps, first, substeps, walker, scene, True, actions, state, status, metrics,
                               counts, edges, edge_params, voxels, ter_geom, ter_flags, ter_cells,
-                              *ti.static(spilled_arrays(b, edges, voxels, edge_params, reals, real_row, ints, int_row,
+                              *ti.static((EntryView(points, (b,)),) + spilled_arrays(b, edges, voxels, edge_params, reals, real_row, ints, int_row,
                                                         box, box_row)))
             else:
                 # The entry's topology, copied once per call so the substep loops index local arrays.
@@ -742,14 +758,14 @@ def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.
                 box_local = ti.Matrix.zero(float, max_voxels + (max_voxels // CHUNK + 1 if ti.static(scene) else 0), 4)
                 advance_entry(b, n_steps, first, substeps, walker, scene, False, actions, state, status, metrics,
                               counts, edges, edge_params, voxels, ter_geom, ter_flags, ter_cells,
-                              EA, EB, EK, EL0, VP, VF, VRC, VB, rigid, surface, LO2, HI2, hits, FX, pair_bits, cand,
+                              *ti.static((EntryView(points, (b,)),)), EA, EB, EK, EL0, VP, VF, VRC, VB, rigid, surface, LO2, HI2, hits, FX, pair_bits, cand,
                               P, V, U, Q, P0, V0, SP, SV, AP, AV, F, C, goal, rest, EX, EY, box_local)
 
 
 @ti.func
 def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, spilled: tmpl, actions: tmpl,
                   state: tmpl, status: tmpl, metrics: tmpl, counts: tmpl, edges: tmpl, edge_params: tmpl,
-                  voxels: tmpl, ter_geom: tmpl, ter_flags: tmpl, ter_cells: tmpl, EA: tmpl, EB: tmpl, EK: tmpl,
+                  voxels: tmpl, ter_geom: tmpl, ter_flags: tmpl, ter_cells: tmpl, L: tmpl, EA: tmpl, EB: tmpl, EK: tmpl,
                   EL0: tmpl, VP: tmpl, VF: tmpl, VRC: tmpl, VB: tmpl, rigid: tmpl, surface: tmpl, LO2: tmpl,
                   HI2: tmpl, hits: tmpl, FX: tmpl, pair_bits: tmpl, cand: tmpl, P: tmpl, V: tmpl, U: tmpl, Q: tmpl, P0: tmpl,
                   V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl, AV: tmpl, F: tmpl, C: tmpl, goal: tmpl, rest: tmpl,
@@ -769,6 +785,9 @@ def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, 
     robot that turns unstable is ended at once with EvoGym's penalty, and the caller puts back the
     state it had at the start of the step (BatchSim.step)."""
     n, ne, nv, n_robot = counts[b, 0], counts[b, 6], counts[b, 2], counts[b, 4]  # ne: the live edges (batch.pack)
+    # Spilled worlds integrate their moving points and the fixed points beside them only (L, the
+    # first n_int of Topology.points); a fixed point deeper in keeps its position, velocities 0.
+    n_int = counts[b, 7] if ti.static(spilled) else n
     if ti.static(spilled):  # scratch rows hold the last call's values
         for j in range(2 * n):
             FX[j] = 0
@@ -820,6 +839,9 @@ def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, 
             V[2 * i + k] = state[VEL, b, i, k]
             U[2 * i + k] = state[VEL_TRUE, b, i, k]
             Q[2 * i + k] = state[POS_LAST, b, i, k]
+    if ti.static(spilled):  # the points that are not integrated keep their stage positions at P
+        for j in range(2 * n):
+            SP[j] = P[j]
     if ti.static(scene):
         pinned_boxes(P, box, surface, n_move, n_surf, nv, VP)
     for e in range(ne):  # actuator goals (spec §3.3)
@@ -842,20 +864,23 @@ def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, 
                 if not unstable:
                     overlaps = contacts(P, U, C, box, surface, n_surf, n_move, n, nv, VP, VF, VRC, VB, pair_bits,
                                         cand, walker, scene, ter_geom, ter_flags, ter_cells)
-                    for j in range(2 * n):
+                    for k in range(2 * n_int):
+                        j = coordinate(L, k, spilled)
                         P0[j] = P[j]
                         V0[j] = V[j]
                         SP[j] = P[j]
                         SV[j] = V[j]
                     for stage in range(4):  # RK4; a runtime loop keeps one copy of the forces
-                        stage_forces(SP, SV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, stage == 0)
+                        stage_forces(SP, SV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, stage == 0, L, n_int,
+                                     spilled)
                         half = 0.5
                         if stage == 2:
                             half = 1.0
                         weight = 2.0
                         if stage == 0 or stage == 3:
                             weight = 1.0
-                        for j in range(2 * n):
+                        for k in range(2 * n_int):
+                            j = coordinate(L, k, spilled)
                             kp = SV[j] * DT
                             kv = F[j] / 1.0 * DT
                             # Stage 0 starts the sums (0 + 1 * k would turn -0.0 into 0.0).
@@ -863,7 +888,8 @@ def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, 
                             AV[j] = ti.select(stage == 0, kv, AV[j] + weight * kv)
                             SP[j] = P0[j] + kp * half
                             SV[j] = V0[j] + kv * half
-                    for j in range(2 * n):
+                    for k in range(2 * n_int):
+                        j = coordinate(L, k, spilled)
                         if ti.static(scene):  # EvoGym zeroes the update of fixed points
                             P[j] = P0[j] + ti.select(FX[j] == 1, 0.0, AP[j] / 6.0)
                             V[j] = V0[j] + ti.select(FX[j] == 1, 0.0, AV[j] / 6.0)
@@ -871,7 +897,8 @@ def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, 
                             P[j] = P0[j] + AP[j] / 6.0
                             V[j] = V0[j] + AV[j] / 6.0
                     edge_limits(P, EX, EY, hits, ne, EA, EB, EL0, LO2, HI2, rigid, n_rigid, scene, FX)
-                    for j in range(2 * n):
+                    for k in range(2 * n_int):
+                        j = coordinate(L, k, spilled)
                         U[j] = (P[j] - Q[j]) / DT
                         Q[j] = P[j]
                     unstable = overlaps > n_robot_surf

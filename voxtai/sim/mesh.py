@@ -205,21 +205,25 @@ def object_mesh(body: np.ndarray, origin: tuple[int, int]) -> Mesh:
     )
 
 
-def inert_edges(mesh: Mesh) -> np.ndarray:
-    """(n_edges,) bool: the springs whose force no moving point ever feels, which the kernel skips.
+def integrated_points(mesh: Mesh) -> np.ndarray:
+    """(n_points,) bool: the points whose RK4 stages reach a moving point, which the kernel integrates.
 
     A fixed point is not frozen inside EvoGym's RK4 stages (spec §3.4): its stage positions follow
-    its forces, and the springs from it to moving points see them. So a spring between two fixed
-    points still matters where one end also has a spring to a moving point (its force is in that
-    end's stage positions); only a spring whose ends both touch fixed points alone is inert."""
+    its forces, and the springs from it to moving points see them. So the moving points and the
+    fixed points with a spring to a moving point are integrated; a fixed point deeper in (every
+    spring of it to a fixed point) keeps its position, and its stage positions reach only springs
+    whose forces no moving point feels."""
     fixed = np.zeros(mesh.n_points, bool)
     fixed[mesh.voxel_points[mesh.voxel_material == FIXED].reshape(-1)] = True
-    a, b = mesh.edge_ends[:, 0], mesh.edge_ends[:, 1]
-    near_moving = np.zeros(mesh.n_points, bool)
-    moves = ~(fixed[a] & fixed[b])
-    near_moving[a[moves]] = True
-    near_moving[b[moves]] = True
-    return ~near_moving[a] & ~near_moving[b]
+    integrated = ~fixed
+    integrated[mesh.edge_ends[~fixed[mesh.edge_ends].all(axis=1)].reshape(-1)] = True
+    return integrated
+
+
+def inert_edges(mesh: Mesh) -> np.ndarray:
+    """(n_edges,) bool: the springs whose force no moving point ever feels, which the kernel skips:
+    both ends are fixed points that are not integrated (integrated_points)."""
+    return ~integrated_points(mesh)[mesh.edge_ends].any(axis=1)
 
 
 def side_flags(mesh: Mesh) -> np.ndarray:

@@ -230,7 +230,7 @@ class BatchSim:
             g, k = self.terrain, self.substeps
             k.advance(n_steps, 0, k.SUBSTEPS, spread, serial, 0, *self._local_sizes, self.walker_ground, self.has_bodies,
                       self.spilled, a, self.state, self.status, self.metrics, t.counts, t.edges, t.edge_params,
-                      t.voxels, g.geometry, g.flags, g.cells, *self._scratch)
+                      t.voxels, t.points, g.geometry, g.flags, g.cells, *self._scratch)
             return
         self._step_on_device(a, n_steps)
 
@@ -248,7 +248,7 @@ class BatchSim:
         if self._device is None:
             self._device = {name: _device_copy(x) for name, x in (
                 ("counts", t.counts), ("edges", t.edges), ("edge_params", t.edge_params), ("voxels", t.voxels),
-                ("geometry", g.geometry), ("flags", g.flags), ("cells", g.cells), ("reals", self._scratch[0]),
+                ("points", t.points), ("geometry", g.geometry), ("flags", g.flags), ("cells", g.cells), ("reals", self._scratch[0]),
                 ("ints", self._scratch[1]), ("box", self._scratch[2]))}
             self._device.update({name: _device_array(x) for name, x in (
                 ("state", self.state), ("start", self.state), ("status", self.status), ("metrics", self.metrics))})
@@ -264,7 +264,7 @@ class BatchSim:
             for first in range(0, k.SUBSTEPS, k.SPIRV_SUBSTEPS):
                 k.advance(1, first, k.SPIRV_SUBSTEPS, 1, False, threads, *self._local_sizes, self.walker_ground, self.has_bodies,
                           self.spilled, d["actions"], d["state"], d["status"], d["metrics"], d["counts"], d["edges"],
-                          d["edge_params"], d["voxels"], d["geometry"], d["flags"], d["cells"], d["reals"], d["ints"],
+                          d["edge_params"], d["voxels"], d["points"], d["geometry"], d["flags"], d["cells"], d["reals"], d["ints"],
                           d["box"])
             self.status.copy_(torch.from_numpy(d["status"].to_numpy()))
             failed = stable & (self.status[:, k.UNSTABLE] != 0)
