@@ -51,7 +51,7 @@ def main() -> None:
     args = parser.parse_args()
     body = named_body(args.body)
     print(f"| task ({args.body}) | points: moving / fixed beside moving / fixed deeper | springs: live / inert "
-          "| surface voxels: moving / pinned |")
+          "| surface voxels: movable / pinned |")
     print("|---|---|---|---|")
     for task in args.task:
         s = world_sizes(task, body)

@@ -350,6 +350,65 @@ def pinned_boxes(P: tmpl, box: tmpl, surface: tmpl, n_move, n_surf, nv, VP: tmpl
 
 
 @ti.func
+def terrain_range(x_lo, x_hi, walker: tmpl, ter_cells: tmpl):
+    """The terrain voxels that can touch the box x_lo..x_hi: a conservative index range, which
+    contacts() then tests box by box. Returns g_lo (first column), r_lo (first row), n_rows and
+    the count of candidates (0 where the cells' prefix sums show no terrain voxel in the range).
+
+    Index ranges are clamped as floats before the cast to integers: a box that has run off to
+    huge, infinite or NaN coordinates then gives an empty range, not an integer overflow (a range
+    of 2^31 voxels) or reads outside the terrain tables."""
+    g_lo = 0
+    n_terrain = 0
+    r_lo = 0
+    n_rows = 0
+    if ti.static(walker):
+        track = ti.min(ti.max(ti.Vector([x_lo[0], x_hi[0]]) / H, -2.0), GROUND_VOXELS + 2.0)
+        g_lo = ti.max(ti.cast(ti.floor(track[0]), ti.i32) - 1, 0)
+        g_hi = ti.min(ti.cast(ti.floor(track[1]), ti.i32) + 1, GROUND_VOXELS - 1)
+        if x_lo[1] <= H:
+            n_terrain = ti.max(g_hi - g_lo + 1, 0)
+    else:
+        # Cell (r, c) spans [c h, (c + 1) h] x [r h, (r + 1) h] up to round-off, so only cells
+        # with x_lo / h - 1 <= c <= x_hi / h can touch the box; CELL_SLACK covers the round-off.
+        grid = ti.Vector([ter_cells.shape[2] + 2.0, ter_cells.shape[1] + 2.0])
+        lo = ti.min(ti.max(x_lo / H - (1.0 + CELL_SLACK), -2.0), grid)
+        hi = ti.min(ti.max(x_hi / H + CELL_SLACK, -2.0), grid)
+        g_lo = ti.max(ti.cast(ti.ceil(lo[0]), ti.i32), 0)
+        g_hi = ti.min(ti.cast(ti.floor(hi[0]), ti.i32), ter_cells.shape[2] - 2)
+        r_lo = ti.max(ti.cast(ti.ceil(lo[1]), ti.i32), 0)
+        r_hi = ti.min(ti.cast(ti.floor(hi[1]), ti.i32), ter_cells.shape[1] - 2)
+        n_rows = ti.max(r_hi - r_lo + 1, 0)
+        n_terrain = ti.max(g_hi - g_lo + 1, 0) * n_rows
+        if n_terrain > 0:  # most voxels have no terrain voxel in those cells: skip the scan
+            found = (ter_cells[1, r_hi + 1, g_hi + 1] - ter_cells[1, r_lo, g_hi + 1]
+                     - ter_cells[1, r_hi + 1, g_lo] + ter_cells[1, r_lo, g_lo])
+            if found == 0:
+                n_terrain = 0
+    return g_lo, r_lo, n_rows, n_terrain
+
+
+@ti.func
+def chunk_candidates(box: tmpl, cand: tmpl, ix, n_surf, nv, x_lo, x_hi):
+    """A scene's broad phase for surface voxel ix: the surface voxels iy > ix whose boxes meet
+    x_lo..x_hi, into `cand` in index order (so forces add up in the same order as over every iy),
+    skipping whole each chunk whose box misses (box rows nv + c). Returns their count."""
+    n_cand = 0
+    iy = ix + 1
+    while iy < n_surf:
+        c = iy // CHUNK
+        if iy % CHUNK == 0 and not (box[nv + c, 0] <= x_hi[0] and x_lo[0] <= box[nv + c, 2]
+                                    and box[nv + c, 1] <= x_hi[1] and x_lo[1] <= box[nv + c, 3]):
+            iy += CHUNK
+        else:
+            if box[iy, 0] <= x_hi[0] and x_lo[0] <= box[iy, 2] and box[iy, 1] <= x_hi[1] and x_lo[1] <= box[iy, 3]:
+                cand[n_cand] = iy
+                n_cand += 1
+            iy += 1
+    return n_cand
+
+
+@ti.func
 def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move, n, nv, VP: tmpl, VF: tmpl,
              VRC: tmpl, VB: tmpl, pair_bits: tmpl, cand: tmpl, walker: tmpl, scene: tmpl, ter_geom: tmpl,
              ter_flags: tmpl, ter_cells: tmpl):
@@ -394,55 +453,14 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
         yflags = ti.Vector([0, 0, 0, 0])
         x_lo = ti.Vector([box[ix, 0], box[ix, 1]])
         x_hi = ti.Vector([box[ix, 2], box[ix, 3]])
-        # Terrain voxels that can touch X: a conservative index range, then the exact box test.
-        g_lo = 0
-        n_terrain = 0
-        r_lo = 0
-        n_rows = 0
-        # Index ranges are clamped as floats before the cast to integers: a box that has run off to
-        # huge, infinite or NaN coordinates then gives an empty range, not an integer overflow
-        # (a range of 2^31 voxels) or reads outside the terrain tables.
-        if ti.static(walker):
-            track = ti.min(ti.max(ti.Vector([x_lo[0], x_hi[0]]) / H, -2.0), GROUND_VOXELS + 2.0)
-            g_lo = ti.max(ti.cast(ti.floor(track[0]), ti.i32) - 1, 0)
-            g_hi = ti.min(ti.cast(ti.floor(track[1]), ti.i32) + 1, GROUND_VOXELS - 1)
-            if x_lo[1] <= H:
-                n_terrain = ti.max(g_hi - g_lo + 1, 0)
-        else:
-            # Cell (r, c) spans [c h, (c + 1) h] x [r h, (r + 1) h] up to round-off, so only cells
-            # with x_lo / h - 1 <= c <= x_hi / h can touch the box; CELL_SLACK covers the round-off.
-            grid = ti.Vector([ter_cells.shape[2] + 2.0, ter_cells.shape[1] + 2.0])
-            lo = ti.min(ti.max(x_lo / H - (1.0 + CELL_SLACK), -2.0), grid)
-            hi = ti.min(ti.max(x_hi / H + CELL_SLACK, -2.0), grid)
-            g_lo = ti.max(ti.cast(ti.ceil(lo[0]), ti.i32), 0)
-            g_hi = ti.min(ti.cast(ti.floor(hi[0]), ti.i32), ter_cells.shape[2] - 2)
-            r_lo = ti.max(ti.cast(ti.ceil(lo[1]), ti.i32), 0)
-            r_hi = ti.min(ti.cast(ti.floor(hi[1]), ti.i32), ter_cells.shape[1] - 2)
-            n_rows = ti.max(r_hi - r_lo + 1, 0)
-            n_terrain = ti.max(g_hi - g_lo + 1, 0) * n_rows
-            if n_terrain > 0:  # most voxels have no terrain voxel in those cells: skip the scan
-                found = (ter_cells[1, r_hi + 1, g_hi + 1] - ter_cells[1, r_lo, g_hi + 1]
-                         - ter_cells[1, r_hi + 1, g_lo] + ter_cells[1, r_lo, g_lo])
-                if found == 0:
-                    n_terrain = 0
+        g_lo, r_lo, n_rows, n_terrain = terrain_range(x_lo, x_hi, walker, ter_cells)
         # Robot pairs once (X < Y), then terrain; one loop keeps one inlined copy of penetrate().
-        # In a scene the pairs are the candidates Y > X whose boxes meet X's, found chunk by chunk
-        # (`cand`, in index order, so forces add up in the same order as over all Y).
+        # In a scene the pairs are the candidates Y > X whose boxes meet X's (chunk_candidates).
         first_it = ix + 1
         end_it = n_surf + n_terrain
         n_cand = 0
         if ti.static(scene):
-            iy = ix + 1
-            while iy < n_surf:
-                c = iy // CHUNK
-                if iy % CHUNK == 0 and not (box[nv + c, 0] <= x_hi[0] and x_lo[0] <= box[nv + c, 2]
-                                            and box[nv + c, 1] <= x_hi[1] and x_lo[1] <= box[nv + c, 3]):
-                    iy += CHUNK
-                else:
-                    if box[iy, 0] <= x_hi[0] and x_lo[0] <= box[iy, 2] and box[iy, 1] <= x_hi[1] and x_lo[1] <= box[iy, 3]:
-                        cand[n_cand] = iy
-                        n_cand += 1
-                    iy += 1
+            n_cand = chunk_candidates(box, cand, ix, n_surf, nv, x_lo, x_hi)
             first_it = 0
             end_it = n_cand + n_terrain
         for it in range(first_it, end_it):
@@ -788,6 +806,41 @@ def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, 
     # Spilled worlds integrate their moving points and the fixed points beside them only (L, the
     # first n_int of Topology.points); a fixed point deeper in keeps its position, velocities 0.
     n_int = counts[b, 7] if ti.static(spilled) else n
+    n_surf, n_move, n_rigid, n_robot_surf = load_entry(b, n, ne, nv, scene, spilled, edges, edge_params, voxels, EA,
+                                                       EB, EK, EL0, VP, VF, VRC, VB, rigid, surface, LO2, HI2, FX,
+                                                       pair_bits)
+    load_state(b, n, spilled, state, P, V, U, Q, SP)
+    if ti.static(scene):
+        pinned_boxes(P, box, surface, n_move, n_surf, nv, VP)
+    actuator_goals(b, ne, actions, edges, EL0, goal)
+    for _ in range(n_steps):
+        if status[b, DONE] == 0:
+            before = com_x(P, n_robot)
+            unstable = False
+            for _s in range(substeps):
+                if not unstable:
+                    overlaps = contacts(P, U, C, box, surface, n_surf, n_move, n, nv, VP, VF, VRC, VB, pair_bits,
+                                        cand, walker, scene, ter_geom, ter_flags, ter_cells)
+                    integrate(P, V, P0, V0, SP, SV, AP, AV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, L, n_int,
+                              scene, spilled, FX)
+                    edge_limits(P, EX, EY, hits, ne, EA, EB, EL0, LO2, HI2, rigid, n_rigid, scene, FX)
+                    for k in range(2 * n_int):
+                        j = coordinate(L, k, spilled)
+                        U[j] = (P[j] - Q[j]) / DT
+                        Q[j] = P[j]
+                    unstable = overlaps > n_robot_surf
+            finish_step(b, first, substeps, walker, unstable, before, n, n_robot, state, status, metrics, P, V, U, Q)
+
+
+@ti.func
+def load_entry(b, n, ne, nv, scene: tmpl, spilled: tmpl, edges: tmpl, edge_params: tmpl, voxels: tmpl, EA: tmpl,
+               EB: tmpl, EK: tmpl, EL0: tmpl, VP: tmpl, VF: tmpl, VRC: tmpl, VB: tmpl, rigid: tmpl, surface: tmpl,
+               LO2: tmpl, HI2: tmpl, FX: tmpl, pair_bits: tmpl):
+    """Entry b's topology into advance_entry()'s arrays (thread-local copies, or the fields the
+    spilled views cannot read in place), and the lists the substeps walk: fixed points (FX), edge
+    limit bounds, surface voxels (the movable first, then the pinned), rigid voxels' sides.
+    Returns n_surf, n_move (movable surface voxels), n_rigid, n_robot_surf (the instability
+    check's threshold: the robot's surface voxels)."""
     if ti.static(spilled):  # scratch rows hold the last call's values
         for j in range(2 * n):
             FX[j] = 0
@@ -822,7 +875,7 @@ def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, 
                 rigid[n_rigid] = voxels[b, v, VOX_EDGES + s]
                 n_rigid += 1
     n_move = n_surf  # surface voxels that can move, then the pinned ones
-    n_robot_surf = n_surf  # the robot's surface voxels: the instability check's threshold
+    n_robot_surf = n_surf
     if ti.static(scene):
         for v in range(nv):
             if (VF[v, 0] | VF[v, 1] | VF[v, 2] | VF[v, 3]) & 1 and pinned(v, VP, FX):
@@ -833,6 +886,12 @@ def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, 
             n_robot_surf += ti.select(VB[surface[ix]] == 0, 1, 0)
     if ti.static(not scene):
         surface_pairs(pair_bits, surface, n_surf, VP, VRC)
+    return n_surf, n_move, n_rigid, n_robot_surf
+
+
+@ti.func
+def load_state(b, n, spilled: tmpl, state: tmpl, P: tmpl, V: tmpl, U: tmpl, Q: tmpl, SP: tmpl):
+    """Entry b's point state into the working arrays."""
     for i in range(n):
         for k in ti.static(range(2)):
             P[2 * i + k] = state[POS, b, i, k]
@@ -842,9 +901,12 @@ def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, 
     if ti.static(spilled):  # the points that are not integrated keep their stage positions at P
         for j in range(2 * n):
             SP[j] = P[j]
-    if ti.static(scene):
-        pinned_boxes(P, box, surface, n_move, n_surf, nv, VP)
-    for e in range(ne):  # actuator goals (spec §3.3)
+
+
+@ti.func
+def actuator_goals(b, ne, actions: tmpl, edges: tmpl, EL0: tmpl, goal: tmpl):
+    """Each edge's goal length from the held actions of its actuators (spec §3.3)."""
+    for e in range(ne):
         a0 = edges[b, e, 2]
         g = EL0[e]
         if a0 >= 0:
@@ -856,80 +918,82 @@ def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, 
                 count = 2
             g = total * (EL0[e] / count)
         goal[e] = g
-    for _ in range(n_steps):
-        if status[b, DONE] == 0:
-            before = com_x(P, n_robot)
-            unstable = False
-            for _s in range(substeps):
-                if not unstable:
-                    overlaps = contacts(P, U, C, box, surface, n_surf, n_move, n, nv, VP, VF, VRC, VB, pair_bits,
-                                        cand, walker, scene, ter_geom, ter_flags, ter_cells)
-                    for k in range(2 * n_int):
-                        j = coordinate(L, k, spilled)
-                        P0[j] = P[j]
-                        V0[j] = V[j]
-                        SP[j] = P[j]
-                        SV[j] = V[j]
-                    for stage in range(4):  # RK4; a runtime loop keeps one copy of the forces
-                        stage_forces(SP, SV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, stage == 0, L, n_int,
-                                     spilled)
-                        half = 0.5
-                        if stage == 2:
-                            half = 1.0
-                        weight = 2.0
-                        if stage == 0 or stage == 3:
-                            weight = 1.0
-                        for k in range(2 * n_int):
-                            j = coordinate(L, k, spilled)
-                            kp = SV[j] * DT
-                            kv = F[j] / 1.0 * DT
-                            # Stage 0 starts the sums (0 + 1 * k would turn -0.0 into 0.0).
-                            AP[j] = ti.select(stage == 0, kp, AP[j] + weight * kp)
-                            AV[j] = ti.select(stage == 0, kv, AV[j] + weight * kv)
-                            SP[j] = P0[j] + kp * half
-                            SV[j] = V0[j] + kv * half
-                    for k in range(2 * n_int):
-                        j = coordinate(L, k, spilled)
-                        if ti.static(scene):  # EvoGym zeroes the update of fixed points
-                            P[j] = P0[j] + ti.select(FX[j] == 1, 0.0, AP[j] / 6.0)
-                            V[j] = V0[j] + ti.select(FX[j] == 1, 0.0, AV[j] / 6.0)
-                        else:
-                            P[j] = P0[j] + AP[j] / 6.0
-                            V[j] = V0[j] + AV[j] / 6.0
-                    edge_limits(P, EX, EY, hits, ne, EA, EB, EL0, LO2, HI2, rigid, n_rigid, scene, FX)
-                    for k in range(2 * n_int):
-                        j = coordinate(L, k, spilled)
-                        U[j] = (P[j] - Q[j]) / DT
-                        Q[j] = P[j]
-                    unstable = overlaps > n_robot_surf
-            if ti.static(substeps != SUBSTEPS):
-                before = metrics[b, COM_X]
-            ends_step = first + substeps == SUBSTEPS
-            reward = 0.0
-            if unstable:  # EvoGym keeps the last snapshot and ends the episode with -3
-                reward -= UNSTABLE_PENALTY
-                status[b, DONE] = 1
-                status[b, UNSTABLE] = 1
-            else:
-                for i in range(n):
-                    for k in ti.static(range(2)):
-                        state[POS, b, i, k] = P[2 * i + k]
-                        state[VEL, b, i, k] = V[2 * i + k]
-                        state[VEL_TRUE, b, i, k] = U[2 * i + k]
-                        state[POS_LAST, b, i, k] = Q[2 * i + k]
-                if ends_step:
-                    status[b, STEPS] += 1
-                    after = com_x(P, n_robot)
-                    reward = after - before
-                    metrics[b, COM_X] = after
-                    if ti.static(walker):
-                        if after > GOAL_X:
-                            reward += GOAL_BONUS
-                            status[b, DONE] = 1
-                            status[b, GOAL] = 1
-            if unstable or ends_step:
-                metrics[b, LAST_REWARD] = reward
-                metrics[b, REWARD_SUM] += reward
+
+
+@ti.func
+def integrate(P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl, AV: tmpl, F: tmpl, C: tmpl,
+              EX: tmpl, EY: tmpl, n, ne, EA: tmpl, EB: tmpl, EK: tmpl, rest: tmpl, goal: tmpl, L: tmpl, n_int,
+              scene: tmpl, listed: tmpl, FX: tmpl):
+    """One RK4 substep of the integrated points (spec §3.4), contacts C held through its stages;
+    in a `scene` the update of fixed points is zeroed, as EvoGym's is."""
+    for k in range(2 * n_int):
+        j = coordinate(L, k, listed)
+        P0[j] = P[j]
+        V0[j] = V[j]
+        SP[j] = P[j]
+        SV[j] = V[j]
+    for stage in range(4):  # a runtime loop keeps one copy of the forces
+        stage_forces(SP, SV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, stage == 0, L, n_int, listed)
+        half = 0.5
+        if stage == 2:
+            half = 1.0
+        weight = 2.0
+        if stage == 0 or stage == 3:
+            weight = 1.0
+        for k in range(2 * n_int):
+            j = coordinate(L, k, listed)
+            kp = SV[j] * DT
+            kv = F[j] / 1.0 * DT
+            # Stage 0 starts the sums (0 + 1 * k would turn -0.0 into 0.0).
+            AP[j] = ti.select(stage == 0, kp, AP[j] + weight * kp)
+            AV[j] = ti.select(stage == 0, kv, AV[j] + weight * kv)
+            SP[j] = P0[j] + kp * half
+            SV[j] = V0[j] + kv * half
+    for k in range(2 * n_int):
+        j = coordinate(L, k, listed)
+        if ti.static(scene):
+            P[j] = P0[j] + ti.select(FX[j] == 1, 0.0, AP[j] / 6.0)
+            V[j] = V0[j] + ti.select(FX[j] == 1, 0.0, AV[j] / 6.0)
+        else:
+            P[j] = P0[j] + AP[j] / 6.0
+            V[j] = V0[j] + AV[j] / 6.0
+
+
+@ti.func
+def finish_step(b, first, substeps: tmpl, walker: tmpl, unstable, before, n, n_robot, state: tmpl, status: tmpl,
+                metrics: tmpl, P: tmpl, V: tmpl, U: tmpl, Q: tmpl):
+    """After a step's substeps (or a Vulkan call's share of them): write the point state back, or
+    end an unstable robot with EvoGym's penalty keeping its last state; count a whole step and
+    its reward (COM x gained; Walker-v0's goal bonus and end)."""
+    start_com = before
+    if ti.static(substeps != SUBSTEPS):  # the step's starting COM, from the call that began it
+        start_com = metrics[b, COM_X]
+    ends_step = first + substeps == SUBSTEPS
+    reward = 0.0
+    if unstable:  # EvoGym keeps the last snapshot and ends the episode with -3
+        reward -= UNSTABLE_PENALTY
+        status[b, DONE] = 1
+        status[b, UNSTABLE] = 1
+    else:
+        for i in range(n):
+            for k in ti.static(range(2)):
+                state[POS, b, i, k] = P[2 * i + k]
+                state[VEL, b, i, k] = V[2 * i + k]
+                state[VEL_TRUE, b, i, k] = U[2 * i + k]
+                state[POS_LAST, b, i, k] = Q[2 * i + k]
+        if ends_step:
+            status[b, STEPS] += 1
+            after = com_x(P, n_robot)
+            reward = after - start_com
+            metrics[b, COM_X] = after
+            if ti.static(walker):
+                if after > GOAL_X:
+                    reward += GOAL_BONUS
+                    status[b, DONE] = 1
+                    status[b, GOAL] = 1
+    if unstable or ends_step:
+        metrics[b, LAST_REWARD] = reward
+        metrics[b, REWARD_SUM] += reward
 
 
 @ti.kernel
