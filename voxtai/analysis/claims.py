@@ -4,7 +4,6 @@ paper's direction holds. A claim the study cannot test says so instead of guessi
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,7 +12,7 @@ from scipy import stats as sps
 
 from voxtai.analysis.results import RunData, by_controller
 from voxtai.analysis.stats import (CONVERGENCE_LEVELS, PLATEAU_GAIN, PLATEAU_WINDOW, body_shares,
-                                   convergence_generation, plateau_share, ranksum_p, transfer_groups)
+                                   convergence_generation, plateau_share, ranksum_p, transfer_groups, write_table)
 
 ALPHA = 0.05
 EQUIVALENCE = 0.10  # a "comparable" claim's margin: means within 10 % of the pooled mean (TOST)
@@ -300,13 +299,8 @@ COLUMNS = ("section", "claim", "paper", "voxtai", "n", "p", "verdict", "note")
 
 def write_claims(rows: list[Claim], out: Path) -> tuple[Path, Path]:
     """claims.md (a table to read) and claims.csv (the same cells) in `out`."""
-    out.mkdir(parents=True, exist_ok=True)
     cells = [[r.section, r.claim, r.paper, r.voxtai, r.n, _p(r.p), r.verdict, r.note] for r in rows]
-    csv_path, md_path = out / "claims.csv", out / "claims.md"
-    with open(csv_path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(COLUMNS)
-        w.writerows(cells)
+    csv_path, md_path = write_table(out, "claims", COLUMNS, cells)
     lines = ["# The paper's claims against this study", "",
              "Modular vs global unless the claim says otherwise. p: two-sided Wilcoxon rank-sum "
              f"(scipy.stats.ranksums; Spearman for the distance trend); a verdict needs p < {ALPHA}. "

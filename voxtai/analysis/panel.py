@@ -14,7 +14,6 @@ panel's answer reads the corrected ones.
 
 from __future__ import annotations
 
-import csv
 import functools
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +22,7 @@ import numpy as np
 
 from voxtai.analysis.claims import ALPHA, EQUIVALENCE, tost_p
 from voxtai.analysis.results import RunData, by_controller
-from voxtai.analysis.stats import RESAMPLES, body_shares, ranksum_p
+from voxtai.analysis.stats import RESAMPLES, body_shares, ranksum_p, write_table
 
 EARLY = 100  # the Walker study's clearest separation came this early (p = 0.0038 with 20 vs 20)
 GAIN_LEVEL = 0.80
@@ -165,13 +164,8 @@ def body_share_rows(runs: list[RunData], tasks: list[str]) -> list[list[str]]:
 
 def write_panel(rows: list[PanelRow], shares: list[list[str]], out: Path) -> tuple[Path, Path]:
     """panel.md (the tables to read) and panel.csv (the rows' cells) in `out`."""
-    out.mkdir(parents=True, exist_ok=True)
     cells = [_cells(r) for r in rows]
-    csv_path, md_path = out / "panel.csv", out / "panel.md"
-    with open(csv_path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(COLUMNS)
-        w.writerows(cells)
+    csv_path, md_path = write_table(out, "panel", COLUMNS, cells)
     lines = ["# The task panel: modular against global co-optimisation, task by task", "",
              "Each row compares the repetitions' best fitness (or, for the gain, the generations to it) of the "
              "two controllers. p: two-sided Wilcoxon rank-sum; p (Holm): the champions' p corrected across the "

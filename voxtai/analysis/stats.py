@@ -217,14 +217,23 @@ def transfer_groups(rows: list[dict], runs: list[RunData]) -> dict[tuple[str, in
             for k, (z, o) in sorted(out.items())}
 
 
-def write_report(rows: list[Row], out: Path) -> tuple[Path, Path]:
+def write_table(out: Path, stem: str, header: list[str], cells: list[list]) -> tuple[Path, Path]:
+    """out/STEM.csv written (header, then the cells' rows); returns it and out/STEM.md, for the
+    caller's markdown of the same table."""
     out.mkdir(parents=True, exist_ok=True)
-    csv_path, md_path = out / "report.csv", out / "report.md"
+    csv_path, md_path = out / f"{stem}.csv", out / f"{stem}.md"
     with open(csv_path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["section", "group", "metric", "modular", "global", "p_value (rank-sum)", "paper"])
-        for r in rows:
-            w.writerow([r.section, r.group, r.metric, r.modular, r.global_, r.p_value, r.paper])
+        w.writerow(header)
+        w.writerows(cells)
+    return csv_path, md_path
+
+
+def write_report(rows: list[Row], out: Path) -> tuple[Path, Path]:
+    csv_path, md_path = write_table(out, "report", ["section", "group", "metric", "modular", "global",
+                                                    "p_value (rank-sum)", "paper"],
+                                    [[r.section, r.group, r.metric, r.modular, r.global_, r.p_value, r.paper]
+                                     for r in rows])
     lines = ["# voxtai statistics report", "",
              "Two-sided Wilcoxon rank-sum tests (scipy.stats.ranksums) between controllers; 95 % percentile "
              f"bootstrap CIs of the mean ({RESAMPLES} resamples, scipy.stats.bootstrap).", ""]
