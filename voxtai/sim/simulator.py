@@ -16,7 +16,6 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
-import taichi as ti
 import torch
 
 from voxtai.sim import kernels
@@ -24,6 +23,7 @@ from voxtai.sim.backend import Backend, use_backend
 from voxtai.sim.batch import pack
 from voxtai.errors import VoxtaiError
 from voxtai.sim.mesh import VOXEL_SIZE, build_mesh
+from voxtai.sim.resident import ResidentArrays
 from voxtai.sim.scene import combine, drawn_start
 from voxtai.sim.threads import serial_pays
 from voxtai.sim.worlds import check_start, load_world, terrain_arrays
@@ -52,18 +52,6 @@ def _require_real(values, name: str):
     if not ok:
         raise VoxtaiError(f"{name}: target ratios must be real numbers, got {kind} values")
     return values
-
-
-def _device_array(x: torch.Tensor):
-    """A Taichi ndarray on the device of tensor x's shape and type (its values not copied)."""
-    return ti.ndarray({torch.float64: ti.f64, torch.float32: ti.f32, torch.int32: ti.i32}[x.dtype], tuple(x.shape))
-
-
-def _device_copy(x: torch.Tensor):
-    """A Taichi ndarray on the device holding tensor x."""
-    out = _device_array(x)
-    out.from_numpy(x.contiguous().numpy())
-    return out
 
 
 class BatchSim:
@@ -123,7 +111,7 @@ class BatchSim:
                              zeros(b * (n_v + n_v // kernels.CHUNK + 1) * 4))
         else:
             self._scratch = (zeros(1), zeros(1, dtype=torch.int32), zeros(1))
-        self._device: dict | None = None  # Taichi ndarrays of the kernel's arguments (Vulkan, _step_on_device)
+        self._resident: ResidentArrays | None = None  # the kernel's arguments on a Vulkan device
         self.status = zeros(b, 4, dtype=torch.int32)
         self.metrics = zeros(b, 4)
         self.draw_offsets = np.zeros((b, 2), np.int64)  # cells the drawn bodies are moved by (worlds.World.drawn)
@@ -232,48 +220,11 @@ class BatchSim:
                       self.spilled, a, self.state, self.status, self.metrics, t.counts, t.edges, t.edge_params,
                       t.voxels, t.points, g.geometry, g.flags, g.cells, *self._scratch)
             return
-        self._step_on_device(a, n_steps)
-
-    def _step_on_device(self, actions: torch.Tensor, n_steps: int) -> None:
-        """Vulkan: torch cannot address the device's memory, and Taichi would copy every torch
-        argument to the device and back at every launch. So the kernel's arrays live in Taichi
-        ndarrays (the topology, terrain and scratch uploaded once, at the first step); a call
-        uploads the actions and the state the host may have changed (reset, halt), runs on the
-        device, and brings back the point state, status and metrics once at the end.
-
-        A few substeps per launch, under lavapipe's cap on one invocation's loop iterations
-        (kernels.SPIRV_SUBSTEPS). A robot that turns unstable within a step gets back the state it
-        had at the step's start, as in one launch per step, which does not write that state."""
-        k, t, g = self.substeps, self.topology, self.terrain
-        if self._device is None:
-            self._device = {name: _device_copy(x) for name, x in (
-                ("counts", t.counts), ("edges", t.edges), ("edge_params", t.edge_params), ("voxels", t.voxels),
-                ("points", t.points), ("geometry", g.geometry), ("flags", g.flags), ("cells", g.cells), ("reals", self._scratch[0]),
-                ("ints", self._scratch[1]), ("box", self._scratch[2]))}
-            self._device.update({name: _device_array(x) for name, x in (
-                ("state", self.state), ("start", self.state), ("status", self.status), ("metrics", self.metrics))})
-        d = self._device
-        if "actions" not in d or tuple(d["actions"].shape) != tuple(actions.shape):
-            d["actions"] = _device_array(actions)
-        for name, x in (("actions", actions), ("state", self.state), ("status", self.status), ("metrics", self.metrics)):
-            d[name].from_numpy(x.numpy())
-        threads = 1 << (self.batch_size - 1).bit_length()  # kernels.advance's `threads`
-        for _ in range(n_steps):
-            d["start"].copy_from(d["state"])
-            stable = self.status[:, k.UNSTABLE] == 0
-            for first in range(0, k.SUBSTEPS, k.SPIRV_SUBSTEPS):
-                k.advance(1, first, k.SPIRV_SUBSTEPS, 1, False, threads, *self._local_sizes, self.walker_ground, self.has_bodies,
-                          self.spilled, d["actions"], d["state"], d["status"], d["metrics"], d["counts"], d["edges"],
-                          d["edge_params"], d["voxels"], d["points"], d["geometry"], d["flags"], d["cells"], d["reals"], d["ints"],
-                          d["box"])
-            self.status.copy_(torch.from_numpy(d["status"].to_numpy()))
-            failed = stable & (self.status[:, k.UNSTABLE] != 0)
-            if bool(failed.any()):
-                state, start = (torch.from_numpy(d[n].to_numpy()) for n in ("state", "start"))
-                state[:, failed] = start[:, failed]
-                d["state"].from_numpy(state.numpy())
-        self.state.copy_(torch.from_numpy(d["state"].to_numpy()))
-        self.metrics.copy_(torch.from_numpy(d["metrics"].to_numpy()))
+        if self._resident is None:
+            self._resident = ResidentArrays(self.substeps, (*self._local_sizes, self.walker_ground, self.has_bodies,
+                                                            self.spilled), t, self.terrain, self._scratch, self.state,
+                                            self.status, self.metrics)
+        self._resident.step(a, n_steps)
 
     def halt(self, mask: torch.Tensor) -> None:
         """End the episodes of the robots in `mask` (e.g. at the time limit): they no longer move."""
