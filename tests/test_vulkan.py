@@ -1,7 +1,8 @@
 """The GPU code path, run on Vulkan: float64 replays of EvoGym recordings over their first 100
-steps (criterion of tests/data/REFERENCE.md: every point, and every observation entry, within 1e-6
-grid units before half the chaos onset), on Walker-v0 (the biped, which once diverged under
-GPU-style execution, and the worm), a fixed-terrain task and a world with a second body. Mesa's
+steps, 45 for the large world (criterion of tests/data/REFERENCE.md: every point, and every
+observation entry, within 1e-6 grid units before half the chaos onset), on Walker-v0 (the biped, which once diverged under
+GPU-style execution, and the worm), a fixed-terrain task, a world with a second body and a large
+world (BridgeWalker-v0's soft bridge, whose substeps run in parts under lavapipe's loop cap). Mesa's
 lavapipe runs it on the CPU (about 0.1 s a step, most of the test's minute is compiling);
 skipped, with the reason, where no Vulkan device exists."""
 
@@ -15,8 +16,11 @@ from voxtai.sim.replay import load_case, replay, short_horizon
 
 DATA = Path(__file__).parent / "data"
 STEPS = 100
-CASES = [DATA / "walker_biped_sine.npz", DATA / "walker_worm_sine.npz", DATA / "tasks" / "upstepper_v0_biped_sine.npz",
-         DATA / "objects" / "pusher_v0_random20261218a_sine.npz"]
+# (case, steps replayed): the large world 45 steps, its substeps costing seven launches each
+CASES = [(DATA / "walker_biped_sine.npz", STEPS), (DATA / "walker_worm_sine.npz", STEPS),
+         (DATA / "tasks" / "upstepper_v0_biped_sine.npz", STEPS),
+         (DATA / "objects" / "pusher_v0_random20261218a_sine.npz", STEPS),
+         (DATA / "objects" / "bridgewalker_v0_random20261218a_sine.npz", 45)]
 
 pytestmark = [
     pytest.mark.slow,
@@ -26,13 +30,13 @@ pytestmark = [
 
 
 def test_float64_on_vulkan_follows_evogym_point_by_point():
-    cases = [load_case(p) for p in CASES]
-    for c in cases:
-        c.actions = c.actions[:STEPS]
-    for case, ours in zip(cases, replay(cases, arch="vulkan", precision="f64")):
+    cases = [load_case(p) for p, _ in CASES]
+    for c, (_, steps) in zip(cases, CASES):
+        c.actions = c.actions[:steps]
+    for case, (_, steps), ours in zip(cases, CASES, replay(cases, arch="vulkan", precision="f64")):
         ref = case.reference
-        checked = min(STEPS, short_horizon(ref)) + 1
-        assert ours.steps == STEPS, case.name
+        checked = min(steps, short_horizon(ref)) + 1
+        assert ours.steps == steps, case.name
         assert checked > 40, case.name
         assert np.abs(ours.pos[:checked] - ref["pos"][:checked]).max() <= 1e-6, case.name
         for name, points in ours.bodies.items():

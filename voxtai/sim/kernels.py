@@ -67,6 +67,11 @@ CPU_SPREAD = 512  # see advance()
 # error. One substep of a 16-point body takes about 3000 iterations, so a whole step (30 substeps)
 # per launch overruns it; one substep per launch stays far below it. It must divide SUBSTEPS.
 SPIRV_SUBSTEPS = 1
+# On Vulkan a substep of a world with other bodies is cut further, into launches of a share of its
+# contacts each, two of RK4's stages each and the edge limits (advance_entry's `parts`): one substep of a large
+# world (BridgeWalker-v0, Traverser-v0: 120-161 movable surface voxels) overran the cap.
+CONTACT_PARTS = 4
+SCENE_PARTS = CONTACT_PARTS + 3
 assert SUBSTEPS % SPIRV_SUBSTEPS == 0
 # One robot-step's work on one CPU core, at the least, by precision: the bench mix takes 20-30 us in
 # f32 and 45-60 us in f64 on the README's VM. It decides which launches are too small for the
@@ -411,8 +416,10 @@ def chunk_candidates(box: tmpl, cand: tmpl, ix, n_surf, nv, x_lo, x_hi):
 @ti.func
 def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move, n, nv, VP: tmpl, VF: tmpl,
              VRC: tmpl, VB: tmpl, pair_bits: tmpl, cand: tmpl, walker: tmpl, scene: tmpl, ter_geom: tmpl,
-             ter_flags: tmpl, ter_cells: tmpl):
+             ter_flags: tmpl, ter_cells: tmpl, x_from, x_to, zero):
     """Contact forces C from P and vel_true U; returns the instability count (spec §3.6, §4).
+    Surface voxels X = x_from ... x_to - 1 of the n_move movable ones, C zeroed first where `zero`
+    (all of them at once on the CPU; a few launches' shares on Vulkan, advance_entry's `parts`).
 
     As in EvoGym, a touching pair of robot surface voxels contributes R(X->Y) and R(Y->X) twice
     (EvoGym visits both ordered pairs; here X < Y computes each once and adds it twice), and a
@@ -437,14 +444,15 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
     ..., and a chunk whose box misses X's is skipped whole; the pairs found are visited in the same
     order as without it, so the forces are the same bits.
     """
-    for j in range(2 * n):
-        C[j] = 0.0
+    if zero:
+        for j in range(2 * n):
+            C[j] = 0.0
     surface_boxes(P, box, surface, 0, n_move, VP)  # the pinned voxels' boxes never change (pinned_boxes)
     if ti.static(scene):
         chunk_boxes(box, nv, 0, (n_move + CHUNK - 1) // CHUNK, n_surf)
     overlaps = 0
-    k = 0  # pair index, in the loops' order
-    for ix in range(n_move):
+    k = 0  # pair index, in the loops' order (outside a scene, where X runs over them all)
+    for ix in range(x_from, x_to):
         x = surface[ix]
         xc, xu, xids, xflags = robot_voxel(x, P, U, VP, VF)
         yc = ti.Matrix.zero(float, 4, 2)
@@ -680,7 +688,7 @@ class FlatView:
 # reals of max(2 NP, NE) entries, ints of max(4 NV, 2 NP, NE), box rows of 4 per voxel and chunk.
 SPILL_REALS = ("LO2", "HI2", "P", "V", "U", "Q", "P0", "V0", "SP", "SV", "AP", "AV", "F", "C", "goal", "rest",
                "EX", "EY")
-SPILL_INTS = ("rigid", "surface", "hits", "FX", "pair_bits", "cand")
+SPILL_INTS = ("rigid", "surface", "hits", "FX", "pair_bits", "cand", "carry")
 
 
 def spilled_arrays(b, edges, voxels, edge_params, reals, real_row, ints, int_row, box, box_row):
@@ -696,19 +704,20 @@ def spilled_arrays(b, edges, voxels, edge_params, reals, real_row, ints, int_row
 
 
 # advance_entry()'s working arrays after the topology (EA, EB, EK, EL0, VP, VF, VRC, VB).
-LOCAL_ORDER = ("rigid", "surface", "LO2", "HI2", "hits", "FX", "pair_bits", "cand", "P", "V", "U", "Q", "P0", "V0", "SP",
+LOCAL_ORDER = ("rigid", "surface", "LO2", "HI2", "hits", "FX", "pair_bits", "cand", "carry", "P", "V", "U", "Q", "P0", "V0", "SP",
                "SV", "AP", "AV", "F", "C", "goal", "rest", "EX", "EY")
 
 
 @ti.kernel
-def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.template(), serial: ti.template(),
+def advance(n_steps: ti.i32, first: ti.i32, parts: ti.template(), part: ti.i32, substeps: ti.template(),
+            spread: ti.template(), serial: ti.template(),
             threads: ti.template(), max_points: ti.template(), max_edges: ti.template(), max_voxels: ti.template(),
             walker: ti.template(), scene: ti.template(), spilled: ti.template(), actions: arr, state: arr,
             status: arr, metrics: arr, counts: arr, edges: arr, edge_params: arr, voxels: arr, points: arr,
             ter_geom: arr, ter_flags: arr, ter_cells: arr, reals: arr, ints: arr, box: arr):
     """Advance every unfinished robot by up to n_steps env steps with its held `actions`
     (advance_entry); `spilled` keeps each entry's working state in the flat global scratch arrays
-    `reals` (B x 18 rows of max(2 NP, NE)), `ints` (B x 6 rows of max(4 NV, 2 NP, NE)) and `box`
+    `reals` (B x 18 rows of max(2 NP, NE)), `ints` (B x 7 rows of max(4 NV, 2 NP, NE)) and `box`
     (B rows of 4 x (NV + NV / 8 + 1)) instead
     of thread-local arrays sized max_points, max_edges, max_voxels: a world of hundreds of points
     (a soft bridge, a pipe, a field of loose blocks) would not fit a thread's registers and stack,
@@ -735,7 +744,8 @@ def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.
                 real_row = reals.shape[0] // (n_entries * ti.static(len(SPILL_REALS)))
                 int_row = ints.shape[0] // (n_entries * ti.static(len(SPILL_INTS)))
                 box_row = box.shape[0] // n_entries
-                advance_entry(b, n_steps, first, substeps, walker, scene, True, actions, state, status, metrics,
+                advance_entry(b, n_steps, first, parts, part, substeps, walker, scene, True, actions, state, status,
+                              metrics,
                               counts, edges, edge_params, voxels, ter_geom, ter_flags, ter_cells,
                               *ti.static((EntryView(points, (b,)),) + spilled_arrays(b, edges, voxels, edge_params, reals, real_row, ints, int_row,
                                                         box, box_row)))
@@ -757,6 +767,7 @@ def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.
                 FX = ti.Vector.zero(ti.i32, 2 * max_points)  # 1 at both coordinates of a fixed point (scene only)
                 pair_bits = ti.Vector.zero(ti.i32, 1 if ti.static(scene) else max_voxels * (max_voxels - 1) // 2)
                 cand = ti.Vector.zero(ti.i32, max_voxels if ti.static(scene) else 1)  # see contacts()
+                carry = ti.Vector.zero(ti.i32, 1)  # between a substep's parts (Vulkan, spilled only)
                 P = ti.Vector.zero(float, 2 * max_points)
                 V = ti.Vector.zero(float, 2 * max_points)
                 U = ti.Vector.zero(float, 2 * max_points)
@@ -774,18 +785,20 @@ def advance(n_steps: ti.i32, first: ti.i32, substeps: ti.template(), spread: ti.
                 EX = ti.Vector.zero(float, max_edges)  # per-edge spring force or limit correction
                 EY = ti.Vector.zero(float, max_edges)
                 box_local = ti.Matrix.zero(float, max_voxels + (max_voxels // CHUNK + 1 if ti.static(scene) else 0), 4)
-                advance_entry(b, n_steps, first, substeps, walker, scene, False, actions, state, status, metrics,
+                advance_entry(b, n_steps, first, parts, part, substeps, walker, scene, False, actions, state, status,
+                              metrics,
                               counts, edges, edge_params, voxels, ter_geom, ter_flags, ter_cells,
                               *ti.static((EntryView(points, (b,)),)), EA, EB, EK, EL0, VP, VF, VRC, VB, rigid, surface, LO2, HI2, hits, FX, pair_bits, cand,
-                              P, V, U, Q, P0, V0, SP, SV, AP, AV, F, C, goal, rest, EX, EY, box_local)
+                              carry, P, V, U, Q, P0, V0, SP, SV, AP, AV, F, C, goal, rest, EX, EY, box_local)
 
 
 @ti.func
-def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, spilled: tmpl, actions: tmpl,
+def advance_entry(b, n_steps, first, parts: tmpl, part, substeps: tmpl, walker: tmpl, scene: tmpl, spilled: tmpl,
+                  actions: tmpl,
                   state: tmpl, status: tmpl, metrics: tmpl, counts: tmpl, edges: tmpl, edge_params: tmpl,
                   voxels: tmpl, ter_geom: tmpl, ter_flags: tmpl, ter_cells: tmpl, L: tmpl, EA: tmpl, EB: tmpl, EK: tmpl,
                   EL0: tmpl, VP: tmpl, VF: tmpl, VRC: tmpl, VB: tmpl, rigid: tmpl, surface: tmpl, LO2: tmpl,
-                  HI2: tmpl, hits: tmpl, FX: tmpl, pair_bits: tmpl, cand: tmpl, P: tmpl, V: tmpl, U: tmpl, Q: tmpl, P0: tmpl,
+                  HI2: tmpl, hits: tmpl, FX: tmpl, pair_bits: tmpl, cand: tmpl, carry: tmpl, P: tmpl, V: tmpl, U: tmpl, Q: tmpl, P0: tmpl,
                   V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl, AV: tmpl, F: tmpl, C: tmpl, goal: tmpl, rest: tmpl,
                   EX: tmpl, EY: tmpl, box: tmpl):
     """Entry b's n_steps env steps (advance()), on its arrays, thread-local or `spilled` views.
@@ -809,7 +822,7 @@ def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, 
     n_surf, n_move, n_rigid, n_robot_surf = load_entry(b, n, ne, nv, scene, spilled, edges, edge_params, voxels, EA,
                                                        EB, EK, EL0, VP, VF, VRC, VB, rigid, surface, LO2, HI2, FX,
                                                        pair_bits)
-    load_state(b, n, spilled, state, P, V, U, Q, SP)
+    load_state(b, n, spilled, state, P, V, U, Q, SP, part == 0)
     if ti.static(scene):
         pinned_boxes(P, box, surface, n_move, n_surf, nv, VP)
     actuator_goals(b, ne, actions, edges, EL0, goal)
@@ -819,17 +832,41 @@ def advance_entry(b, n_steps, first, substeps: tmpl, walker: tmpl, scene: tmpl, 
             unstable = False
             for _s in range(substeps):
                 if not unstable:
-                    overlaps = contacts(P, U, C, box, surface, n_surf, n_move, n, nv, VP, VF, VRC, VB, pair_bits,
-                                        cand, walker, scene, ter_geom, ter_flags, ter_cells)
-                    integrate(P, V, P0, V0, SP, SV, AP, AV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, L, n_int,
-                              scene, spilled, FX)
-                    edge_limits(P, EX, EY, hits, ne, EA, EB, EL0, LO2, HI2, rigid, n_rigid, scene, FX)
-                    for k in range(2 * n_int):
-                        j = coordinate(L, k, spilled)
-                        U[j] = (P[j] - Q[j]) / DT
-                        Q[j] = P[j]
-                    unstable = overlaps > n_robot_surf
-            finish_step(b, first, substeps, walker, unstable, before, n, n_robot, state, status, metrics, P, V, U, Q)
+                    # One launch does the substep's work on the CPU; on Vulkan a scene's substep is
+                    # cut into `parts` launches (contacts in CONTACT_PARTS shares of the movable
+                    # surface voxels, RK4's first two stages, its last two, the edge limits), each
+                    # under lavapipe's loop cap; the scratch rows carry the work between them.
+                    x_from, x_to, stage_from, stage_to, limits = 0, n_move, 0, 4, True
+                    if ti.static(parts):
+                        x_from = ti.min(part, CONTACT_PARTS) * n_move // CONTACT_PARTS
+                        x_to = ti.min(part + 1, CONTACT_PARTS) * n_move // CONTACT_PARTS
+                        stage_from = ti.min(ti.max(part - CONTACT_PARTS, 0), 2) * 2
+                        stage_to = ti.select(part == CONTACT_PARTS, 2, ti.select(part == CONTACT_PARTS + 1, 4, 0))
+                        limits = part == CONTACT_PARTS + 2
+                    overlaps = 0
+                    if x_to > x_from or not ti.static(parts):
+                        overlaps = contacts(P, U, C, box, surface, n_surf, n_move, n, nv, VP, VF, VRC, VB, pair_bits,
+                                            cand, walker, scene, ter_geom, ter_flags, ter_cells, x_from, x_to,
+                                            x_from == 0)
+                    if ti.static(parts):  # the overlaps counted so far in this substep
+                        overlaps += ti.select(part == 0, 0, carry[0])
+                        carry[0] = overlaps
+                    if stage_to > stage_from:
+                        integrate(P, V, P0, V0, SP, SV, AP, AV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, L, n_int,
+                                  scene, spilled, FX, stage_from, stage_to)
+                    if limits:
+                        edge_limits(P, EX, EY, hits, ne, EA, EB, EL0, LO2, HI2, rigid, n_rigid, scene, FX)
+                        for k in range(2 * n_int):
+                            j = coordinate(L, k, spilled)
+                            U[j] = (P[j] - Q[j]) / DT
+                            Q[j] = P[j]
+                        unstable = overlaps > n_robot_surf
+            last = True
+            if ti.static(parts):
+                last = part == parts - 1
+            if last:
+                finish_step(b, first, substeps, walker, unstable, before, n, n_robot, state, status, metrics, P, V,
+                            U, Q)
 
 
 @ti.func
@@ -890,17 +927,19 @@ def load_entry(b, n, ne, nv, scene: tmpl, spilled: tmpl, edges: tmpl, edge_param
 
 
 @ti.func
-def load_state(b, n, spilled: tmpl, state: tmpl, P: tmpl, V: tmpl, U: tmpl, Q: tmpl, SP: tmpl):
-    """Entry b's point state into the working arrays."""
-    for i in range(n):
-        for k in ti.static(range(2)):
-            P[2 * i + k] = state[POS, b, i, k]
-            V[2 * i + k] = state[VEL, b, i, k]
-            U[2 * i + k] = state[VEL_TRUE, b, i, k]
-            Q[2 * i + k] = state[POS_LAST, b, i, k]
-    if ti.static(spilled):  # the points that are not integrated keep their stage positions at P
-        for j in range(2 * n):
-            SP[j] = P[j]
+def load_state(b, n, spilled: tmpl, state: tmpl, P: tmpl, V: tmpl, U: tmpl, Q: tmpl, SP: tmpl, starts_substep):
+    """Entry b's point state into the working arrays where a launch starts a substep (one that
+    goes on with it, a Vulkan part, finds them in its scratch rows)."""
+    if starts_substep:
+        for i in range(n):
+            for k in ti.static(range(2)):
+                P[2 * i + k] = state[POS, b, i, k]
+                V[2 * i + k] = state[VEL, b, i, k]
+                U[2 * i + k] = state[VEL_TRUE, b, i, k]
+                Q[2 * i + k] = state[POS_LAST, b, i, k]
+        if ti.static(spilled):  # the points that are not integrated keep their stage positions at P
+            for j in range(2 * n):
+                SP[j] = P[j]
 
 
 @ti.func
@@ -923,16 +962,18 @@ def actuator_goals(b, ne, actions: tmpl, edges: tmpl, EL0: tmpl, goal: tmpl):
 @ti.func
 def integrate(P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl, AV: tmpl, F: tmpl, C: tmpl,
               EX: tmpl, EY: tmpl, n, ne, EA: tmpl, EB: tmpl, EK: tmpl, rest: tmpl, goal: tmpl, L: tmpl, n_int,
-              scene: tmpl, listed: tmpl, FX: tmpl):
-    """One RK4 substep of the integrated points (spec §3.4), contacts C held through its stages;
-    in a `scene` the update of fixed points is zeroed, as EvoGym's is."""
-    for k in range(2 * n_int):
-        j = coordinate(L, k, listed)
-        P0[j] = P[j]
-        V0[j] = V[j]
-        SP[j] = P[j]
-        SV[j] = V[j]
-    for stage in range(4):  # a runtime loop keeps one copy of the forces
+              scene: tmpl, listed: tmpl, FX: tmpl, stage_from, stage_to):
+    """RK4 stages stage_from ... stage_to - 1 of a substep of the integrated points (spec §3.4;
+    all four on the CPU), contacts C held through them; the last stage updates P and V, in a
+    `scene` with the update of fixed points zeroed, as EvoGym's is."""
+    if stage_from == 0:
+        for k in range(2 * n_int):
+            j = coordinate(L, k, listed)
+            P0[j] = P[j]
+            V0[j] = V[j]
+            SP[j] = P[j]
+            SV[j] = V[j]
+    for stage in range(stage_from, stage_to):  # a runtime loop keeps one copy of the forces
         stage_forces(SP, SV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, stage == 0, L, n_int, listed)
         half = 0.5
         if stage == 2:
@@ -949,6 +990,14 @@ def integrate(P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl
             AV[j] = ti.select(stage == 0, kv, AV[j] + weight * kv)
             SP[j] = P0[j] + kp * half
             SV[j] = V0[j] + kv * half
+    if stage_to == 4:
+        update_points(P, V, P0, V0, AP, AV, L, n_int, scene, listed, FX)
+
+
+@ti.func
+def update_points(P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, AP: tmpl, AV: tmpl, L: tmpl, n_int, scene: tmpl,
+                  listed: tmpl, FX: tmpl):
+    """The substep's RK4 update of the integrated points from their sums of stages AP, AV."""
     for k in range(2 * n_int):
         j = coordinate(L, k, listed)
         if ti.static(scene):

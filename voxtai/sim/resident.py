@@ -30,12 +30,13 @@ def device_copy(x: torch.Tensor):
 
 class ResidentArrays:
     """One simulator's kernel arguments on the device, and its steps there: `substeps` is its
-    kernel module, `options` advance()'s compile-time arguments after `threads` (the local array
-    sizes, walker, scene, spilled), the tensors the host's copies (BatchSim's)."""
+    kernel module, `parts` the launches a substep is cut into (0: one), `options` advance()'s
+    compile-time arguments after `threads` (the local array sizes, walker, scene, spilled), the
+    tensors the host's copies (BatchSim's)."""
 
-    def __init__(self, substeps: ModuleType, options: tuple, topology, terrain, scratch: tuple, state: torch.Tensor,
-                 status: torch.Tensor, metrics: torch.Tensor):
-        self.substeps, self.options = substeps, options
+    def __init__(self, substeps: ModuleType, parts: int, options: tuple, topology, terrain, scratch: tuple,
+                 state: torch.Tensor, status: torch.Tensor, metrics: torch.Tensor):
+        self.substeps, self.parts, self.options = substeps, parts, options
         self.state, self.status, self.metrics = state, status, metrics
         t, g = topology, terrain
         self.arrays = {name: device_copy(x) for name, x in (
@@ -46,8 +47,8 @@ class ResidentArrays:
             ("state", state), ("start", state), ("status", status), ("metrics", metrics))})
 
     def step(self, actions: torch.Tensor, n_steps: int) -> None:
-        """n_steps env steps, a few substeps per launch, under lavapipe's cap on one invocation's
-        loop iterations (kernels.SPIRV_SUBSTEPS). A robot that turns unstable within a step gets
+        """n_steps env steps, a few substeps per launch (kernels.SPIRV_SUBSTEPS), or a part of one
+        (kernels.SCENE_PARTS), under lavapipe's cap on one invocation's loop iterations. A robot that turns unstable within a step gets
         back the state it had at the step's start, as in one launch per step, which does not
         write that state."""
         d, k = self.arrays, self.substeps
@@ -60,9 +61,11 @@ class ResidentArrays:
             d["start"].copy_from(d["state"])
             stable = self.status[:, k.UNSTABLE] == 0
             for first in range(0, k.SUBSTEPS, k.SPIRV_SUBSTEPS):
-                k.advance(1, first, k.SPIRV_SUBSTEPS, 1, False, threads, *self.options, d["actions"], d["state"],
-                          d["status"], d["metrics"], d["counts"], d["edges"], d["edge_params"], d["voxels"], d["points"],
-                          d["geometry"], d["flags"], d["cells"], d["reals"], d["ints"], d["box"])
+                for part in range(max(self.parts, 1)):
+                    k.advance(1, first, self.parts, part, k.SPIRV_SUBSTEPS, 1, False, threads, *self.options,
+                              d["actions"], d["state"], d["status"], d["metrics"], d["counts"], d["edges"],
+                              d["edge_params"], d["voxels"], d["points"], d["geometry"], d["flags"], d["cells"],
+                              d["reals"], d["ints"], d["box"])
             self.status.copy_(torch.from_numpy(d["status"].to_numpy()))
             failed = stable & (self.status[:, k.UNSTABLE] != 0)
             if bool(failed.any()):

@@ -216,14 +216,14 @@ class BatchSim:
         spread = 1 if self.backend.gpu or serial else self.substeps.CPU_SPREAD
         if not self.backend.resident:
             g, k = self.terrain, self.substeps
-            k.advance(n_steps, 0, k.SUBSTEPS, spread, serial, 0, *self._local_sizes, self.walker_ground, self.has_bodies,
+            k.advance(n_steps, 0, 0, 0, k.SUBSTEPS, spread, serial, 0, *self._local_sizes, self.walker_ground, self.has_bodies,
                       self.spilled, a, self.state, self.status, self.metrics, t.counts, t.edges, t.edge_params,
                       t.voxels, t.points, g.geometry, g.flags, g.cells, *self._scratch)
             return
         if self._resident is None:
-            self._resident = ResidentArrays(self.substeps, (*self._local_sizes, self.walker_ground, self.has_bodies,
-                                                            self.spilled), t, self.terrain, self._scratch, self.state,
-                                            self.status, self.metrics)
+            self._resident = ResidentArrays(self.substeps, self.substeps.SCENE_PARTS if self.has_bodies else 0,
+                                            (*self._local_sizes, self.walker_ground, self.has_bodies, self.spilled), t,
+                                            self.terrain, self._scratch, self.state, self.status, self.metrics)
         self._resident.step(a, n_steps)
 
     def halt(self, mask: torch.Tensor) -> None:
