@@ -38,7 +38,8 @@ def world_sizes(task: str, body: np.ndarray) -> dict[str, int]:
         "points": mesh.n_points, "moving points": int(np.count_nonzero(~fixed)),
         "fixed beside moving": int(np.count_nonzero(fixed & beside_moving)),
         "fixed deeper": int(np.count_nonzero(fixed & ~beside_moving)),
-        "springs": mesh.n_edges, "live springs": int(np.count_nonzero(~inert)), "inert springs": int(np.count_nonzero(inert)),
+        "springs": mesh.n_edges, "live springs": int(np.count_nonzero(~inert)),
+        "inert springs": int(np.count_nonzero(inert)),
         "surface voxels": int(np.count_nonzero(surface)), "moving surface": int(np.count_nonzero(surface & ~pinned)),
         "pinned surface": int(np.count_nonzero(surface & pinned)),
     }

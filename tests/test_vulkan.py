@@ -1,7 +1,7 @@
 """The GPU code path, run on Vulkan: float64 replays of EvoGym recordings over their first 100
 steps, 45 for the large world (criterion of tests/data/REFERENCE.md: every point, and every
-observation entry, within 1e-6 grid units before half the chaos onset), on Walker-v0 (the biped, which once diverged under
-GPU-style execution, and the worm), a fixed-terrain task, a world with a second body and a large
+observation entry, within 1e-6 grid units before half the chaos onset), on Walker-v0 (the biped,
+which once diverged under GPU-style execution, and the worm), a fixed-terrain task, a world with a second body and a large
 world (BridgeWalker-v0's soft bridge, whose substeps run in parts under lavapipe's loop cap). Mesa's
 lavapipe runs it on the CPU (about 0.1 s a step, most of the test's minute is compiling);
 skipped, with the reason, where no Vulkan device exists."""

@@ -68,8 +68,9 @@ CPU_SPREAD = 512  # see advance()
 # per launch overruns it; one substep per launch stays far below it. It must divide SUBSTEPS.
 SPIRV_SUBSTEPS = 1
 # On Vulkan a substep of a world with other bodies is cut further, into launches of a share of its
-# contacts each, two of RK4's stages each and the edge limits (advance_entry's `parts`): one substep of a large
-# world (BridgeWalker-v0, Traverser-v0: 120-161 movable surface voxels) overran the cap.
+# contacts each, two of RK4's stages each and the edge limits (advance_entry's `parts`): one
+# substep of a large world (BridgeWalker-v0, Traverser-v0: 120-161 movable surface voxels) overran
+# the cap in its contacts.
 CONTACT_PARTS = 4
 SCENE_PARTS = CONTACT_PARTS + 3
 assert SUBSTEPS % SPIRV_SUBSTEPS == 0
@@ -704,8 +705,8 @@ def spilled_arrays(b, edges, voxels, edge_params, reals, real_row, ints, int_row
 
 
 # advance_entry()'s working arrays after the topology (EA, EB, EK, EL0, VP, VF, VRC, VB).
-LOCAL_ORDER = ("rigid", "surface", "LO2", "HI2", "hits", "FX", "pair_bits", "cand", "carry", "P", "V", "U", "Q", "P0", "V0", "SP",
-               "SV", "AP", "AV", "F", "C", "goal", "rest", "EX", "EY")
+LOCAL_ORDER = ("rigid", "surface", "LO2", "HI2", "hits", "FX", "pair_bits", "cand", "carry", "P", "V", "U", "Q", "P0",
+               "V0", "SP", "SV", "AP", "AV", "F", "C", "goal", "rest", "EX", "EY")
 
 
 @ti.kernel
@@ -745,10 +746,9 @@ def advance(n_steps: ti.i32, first: ti.i32, parts: ti.template(), part: ti.i32, 
                 int_row = ints.shape[0] // (n_entries * ti.static(len(SPILL_INTS)))
                 box_row = box.shape[0] // n_entries
                 advance_entry(b, n_steps, first, parts, part, substeps, walker, scene, True, actions, state, status,
-                              metrics,
-                              counts, edges, edge_params, voxels, ter_geom, ter_flags, ter_cells,
-                              *ti.static((EntryView(points, (b,)),) + spilled_arrays(b, edges, voxels, edge_params, reals, real_row, ints, int_row,
-                                                        box, box_row)))
+                              metrics, counts, edges, edge_params, voxels, ter_geom, ter_flags, ter_cells,
+                              *ti.static((EntryView(points, (b,)),) + spilled_arrays(
+                                  b, edges, voxels, edge_params, reals, real_row, ints, int_row, box, box_row)))
             else:
                 # The entry's topology, copied once per call so the substep loops index local arrays.
                 EA = ti.Vector.zero(ti.i32, max_edges)
@@ -786,21 +786,20 @@ def advance(n_steps: ti.i32, first: ti.i32, parts: ti.template(), part: ti.i32, 
                 EY = ti.Vector.zero(float, max_edges)
                 box_local = ti.Matrix.zero(float, max_voxels + (max_voxels // CHUNK + 1 if ti.static(scene) else 0), 4)
                 advance_entry(b, n_steps, first, parts, part, substeps, walker, scene, False, actions, state, status,
-                              metrics,
-                              counts, edges, edge_params, voxels, ter_geom, ter_flags, ter_cells,
-                              *ti.static((EntryView(points, (b,)),)), EA, EB, EK, EL0, VP, VF, VRC, VB, rigid, surface, LO2, HI2, hits, FX, pair_bits, cand,
-                              carry, P, V, U, Q, P0, V0, SP, SV, AP, AV, F, C, goal, rest, EX, EY, box_local)
+                              metrics, counts, edges, edge_params, voxels, ter_geom, ter_flags, ter_cells,
+                              *ti.static((EntryView(points, (b,)),)), EA, EB, EK, EL0, VP, VF, VRC, VB, rigid, surface,
+                              LO2, HI2, hits, FX, pair_bits, cand, carry, P, V, U, Q, P0, V0, SP, SV, AP, AV, F, C, goal,
+                              rest, EX, EY, box_local)
 
 
 @ti.func
 def advance_entry(b, n_steps, first, parts: tmpl, part, substeps: tmpl, walker: tmpl, scene: tmpl, spilled: tmpl,
-                  actions: tmpl,
-                  state: tmpl, status: tmpl, metrics: tmpl, counts: tmpl, edges: tmpl, edge_params: tmpl,
-                  voxels: tmpl, ter_geom: tmpl, ter_flags: tmpl, ter_cells: tmpl, L: tmpl, EA: tmpl, EB: tmpl, EK: tmpl,
-                  EL0: tmpl, VP: tmpl, VF: tmpl, VRC: tmpl, VB: tmpl, rigid: tmpl, surface: tmpl, LO2: tmpl,
-                  HI2: tmpl, hits: tmpl, FX: tmpl, pair_bits: tmpl, cand: tmpl, carry: tmpl, P: tmpl, V: tmpl, U: tmpl, Q: tmpl, P0: tmpl,
-                  V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl, AV: tmpl, F: tmpl, C: tmpl, goal: tmpl, rest: tmpl,
-                  EX: tmpl, EY: tmpl, box: tmpl):
+                  actions: tmpl, state: tmpl, status: tmpl, metrics: tmpl, counts: tmpl, edges: tmpl,
+                  edge_params: tmpl, voxels: tmpl, ter_geom: tmpl, ter_flags: tmpl, ter_cells: tmpl, L: tmpl, EA: tmpl,
+                  EB: tmpl, EK: tmpl, EL0: tmpl, VP: tmpl, VF: tmpl, VRC: tmpl, VB: tmpl, rigid: tmpl, surface: tmpl,
+                  LO2: tmpl, HI2: tmpl, hits: tmpl, FX: tmpl, pair_bits: tmpl, cand: tmpl, carry: tmpl, P: tmpl,
+                  V: tmpl, U: tmpl, Q: tmpl, P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl, AV: tmpl, F: tmpl,
+                  C: tmpl, goal: tmpl, rest: tmpl, EX: tmpl, EY: tmpl, box: tmpl):
     """Entry b's n_steps env steps (advance()), on its arrays, thread-local or `spilled` views.
 
     With `walker` set the terrain is Walker-v0's ground and the kernel ends an episode at its goal;
@@ -814,7 +813,9 @@ def advance_entry(b, n_steps, first, parts: tmpl, part, substeps: tmpl, walker: 
     point state back; the call that ends the step counts it and its reward, with the step's starting
     COM taken from metrics (the previous step's COM, or the reset's, summed in the same order). A
     robot that turns unstable is ended at once with EvoGym's penalty, and the caller puts back the
-    state it had at the start of the step (BatchSim.step)."""
+    state it had at the start of the step (BatchSim.step). `parts` (Vulkan, a world with other
+    bodies: SCENE_PARTS) cuts each substep into that many launches, of which this is `part`; 0:
+    whole substeps."""
     n, ne, nv, n_robot = counts[b, 0], counts[b, 6], counts[b, 2], counts[b, 4]  # ne: the live edges (batch.pack)
     # Spilled worlds integrate their moving points and the fixed points beside them only (L, the
     # first n_int of Topology.points); a fixed point deeper in keeps its position, velocities 0.

@@ -48,13 +48,14 @@ class ResidentArrays:
 
     def step(self, actions: torch.Tensor, n_steps: int) -> None:
         """n_steps env steps, a few substeps per launch (kernels.SPIRV_SUBSTEPS), or a part of one
-        (kernels.SCENE_PARTS), under lavapipe's cap on one invocation's loop iterations. A robot that turns unstable within a step gets
-        back the state it had at the step's start, as in one launch per step, which does not
-        write that state."""
+        (kernels.SCENE_PARTS), under lavapipe's cap on one invocation's loop iterations. A robot
+        that turns unstable within a step gets back the state it had at the step's start, as in
+        one launch per step, which does not write that state."""
         d, k = self.arrays, self.substeps
         if "actions" not in d or tuple(d["actions"].shape) != tuple(actions.shape):
             d["actions"] = device_array(actions)
-        for name, x in (("actions", actions), ("state", self.state), ("status", self.status), ("metrics", self.metrics)):
+        host = (("actions", actions), ("state", self.state), ("status", self.status), ("metrics", self.metrics))
+        for name, x in host:
             d[name].from_numpy(x.numpy())
         threads = 1 << (self.status.shape[0] - 1).bit_length()  # kernels.advance's `threads`
         for _ in range(n_steps):

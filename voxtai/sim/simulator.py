@@ -216,8 +216,8 @@ class BatchSim:
         spread = 1 if self.backend.gpu or serial else self.substeps.CPU_SPREAD
         if not self.backend.resident:
             g, k = self.terrain, self.substeps
-            k.advance(n_steps, 0, 0, 0, k.SUBSTEPS, spread, serial, 0, *self._local_sizes, self.walker_ground, self.has_bodies,
-                      self.spilled, a, self.state, self.status, self.metrics, t.counts, t.edges, t.edge_params,
+            k.advance(n_steps, 0, 0, 0, k.SUBSTEPS, spread, serial, 0, *self._local_sizes, self.walker_ground,
+                      self.has_bodies, self.spilled, a, self.state, self.status, self.metrics, t.counts, t.edges, t.edge_params,
                       t.voxels, t.points, g.geometry, g.flags, g.cells, *self._scratch)
             return
         if self._resident is None:
