@@ -153,3 +153,24 @@ def test_a_large_world_keeps_each_entry_to_itself():
     fixed = np.unique(scene.mesh.voxel_points[scene.mesh.voxel_material == 5])
     assert torch.equal(together.pos[1, fixed], together.topology.rest_pos[1, fixed])
     assert lo == 12 and not torch.equal(together.pos[1, :12], together.topology.rest_pos[1, :12])
+
+
+def test_a_substep_cut_into_vulkans_parts_gives_the_bits_of_the_whole():
+    """On Vulkan a world's substep runs as kernels.SCENE_PARTS launches (lavapipe's loop cap),
+    the scratch rows carrying the contacts, the RK4 stages and the overlap count from one to the
+    next. The same launches on the CPU's Taichi ndarrays give the bits of whole substeps."""
+    from voxtai.sim import kernels
+    from voxtai.sim.resident import ResidentArrays
+
+    bodies = [np.array([[3, 3, 3], [3, 0, 3]]), np.array([[4, 4, 4, 4]])]
+    whole, cut = BatchSim(bodies, task="BridgeWalker-v0"), BatchSim(bodies, task="BridgeWalker-v0")
+    assert whole.spilled and kernels.SCENE_PARTS > 1
+    parts = ResidentArrays(kernels, kernels.SCENE_PARTS, (*cut._local_sizes, False, True, True), cut.topology,
+                           cut.terrain, cut._scratch, cut.state, cut.status, cut.metrics)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        a = torch.as_tensor(rng.uniform(0.6, 1.6, (2, whole.max_actuators)))
+        whole.step(a)
+        parts.step(cut.check_actions(a), 1)
+    assert torch.equal(whole.state, cut.state) and torch.equal(whole.metrics, cut.metrics)
+    assert torch.equal(whole.status, cut.status) and int(whole.steps[0]) == 3
