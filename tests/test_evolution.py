@@ -137,3 +137,18 @@ def test_config_errors_name_the_key(tmp_path):
     assert result.exit_code == 1 and "--reps" in result.output
     result = CliRunner().invoke(app, ["fixed", "--body", "blob", "--reps", "1"])
     assert result.exit_code == 1 and "blob" in result.output
+
+
+def test_progress_lines_give_the_recent_rate_not_the_average_since_the_start():
+    from voxtai.cli import RATE_WINDOW_S, RecentRate
+
+    rate = RecentRate(0.0, 0)
+    t, g = 0.0, 0
+    while t < 3600:  # an hour at 60 s a generation (a busy machine), a line a minute
+        t, g = t + 60, g + 1
+        rate.add(t, g)
+    for _ in range(20):  # then 20 minutes at 15 s a generation
+        t, g = t + 60, g + 4
+        last = rate.add(t, g)
+    assert last == 15.0 and t - rate.samples[0][0] >= RATE_WINDOW_S
+    assert RecentRate(0.0, 5).add(60.0, 5) is None  # no generation has passed: no rate yet

@@ -8,6 +8,7 @@ continue and exits 130, and SIGTERM (kill, a batch system's time limit) the same
 from __future__ import annotations
 
 import functools
+from collections import deque
 import signal
 import sys
 import time
@@ -382,12 +383,30 @@ def _job_name(job) -> str:
     return f"{out.parent.name}/{out.name}" if out.name.startswith("reps") or out.parent.name in TASK_NAMES else out.name
 
 
+class RecentRate:
+    """Seconds per generation over about the last RATE_WINDOW_S: a long run's rate since its start
+    would carry an hour of a busy machine into the time left on a quiet one."""
+
+    def __init__(self, now: float, generation: int):
+        self.samples = deque([(now, generation)])
+
+    def add(self, now: float, generation: int) -> float | None:
+        """Record a sample; the rate from the newest sample at least RATE_WINDOW_S old (or the
+        oldest) to this one, None before a generation has passed."""
+        self.samples.append((now, generation))
+        while len(self.samples) > 2 and now - self.samples[1][0] >= RATE_WINDOW_S:
+            self.samples.popleft()
+        t0, g0 = self.samples[0]
+        return (now - t0) / (generation - g0) if generation > g0 else None
+
+
 def _job_log_lines(jobs):
     """A launcher monitor for a background log: every LOG_EVERY_S seconds a line per running job
-    (generation, seconds per generation since this process first saw it move), and one when it ends."""
+    (generation, seconds per generation over the last RATE_WINDOW_S), and one when it ends."""
     from voxtai.experiments.launch import generations_done
 
     first: dict[str, tuple[float, int]] = {}  # job -> (when, generations) first seen moving
+    rates: dict[str, RecentRate] = {}
     ended: set[str] = set()
     last = [time.monotonic()]
 
@@ -397,6 +416,7 @@ def _job_log_lines(jobs):
         for t in ts:
             if done[t.out] and t.out not in first:
                 first[t.out] = (now, done[t.out])
+                rates[t.out] = RecentRate(now, done[t.out])
 
         def followed(t) -> bool:  # seen moving here (not only holding generations from before), no end line yet
             return (t.out in first and t.out not in ended and first[t.out][1] <= t.config["generations"]
@@ -412,10 +432,9 @@ def _job_log_lines(jobs):
             if not followed(t):
                 continue
             total = t.config["generations"]
-            (t0, g0), g = first[t.out], done[t.out]
-            rate = ""
-            if g > g0:
-                per_gen = (now - t0) / (g - g0)
+            g = done[t.out]
+            per_gen, rate = rates[t.out].add(now, g), ""
+            if per_gen is not None:
                 rate = f", {per_gen:.1f} s/gen, about {(total + 1 - g) * per_gen / 60:.0f} min left"
             if g > total:
                 ended.add(t.out)
@@ -425,6 +444,7 @@ def _job_log_lines(jobs):
 
 
 LOG_EVERY_S = 60.0  # without a terminal (a background run's log): one progress line a minute
+RATE_WINDOW_S = 900.0  # the rate those lines give: over about the last 15 minutes (RecentRate)
 
 
 def _evolve(run) -> None:
@@ -442,18 +462,18 @@ def _evolve(run) -> None:
                 f"{p['robot_steps_per_s']:,.0f} robot-steps/s")
 
     if not console.is_terminal:
-        first, last = {}, [0.0]
+        rates, last = [], [0.0]
 
         def log_line(p):
             now = time.monotonic()
-            first.setdefault("at", (now, p["generation"]))
+            if not rates:
+                rates.append(RecentRate(now, p["generation"]))
             if now - last[0] < LOG_EVERY_S and p["generation"] != total:
                 return
             last[0] = now
-            t0, g0 = first["at"]
+            per_gen = rates[0].add(now, p["generation"])
             rate = ""  # nothing timed yet on the first line (a fresh start or a resume)
-            if p["generation"] > g0:
-                per_gen = (now - t0) / (p["generation"] - g0)
+            if per_gen is not None:
                 rate = f", {per_gen:.1f} s/gen, about {(total - p['generation']) * per_gen / 60:.0f} min left"
             console.print(f"{time.strftime('%H:%M:%S')} {name}: {info(p)}{rate}", soft_wrap=True)
 
