@@ -14,8 +14,8 @@ import argparse
 
 import numpy as np
 
-from voxtai.sim.body import FIXED, named_body
-from voxtai.sim.mesh import build_mesh, inert_edges, integrated_points, side_flags
+from voxtai.sim.body import named_body
+from voxtai.sim.mesh import build_mesh, fixed_points, inert_edges, integrated_points, side_flags
 from voxtai.sim.scene import combine
 from voxtai.sim.worlds import load_world
 
@@ -28,15 +28,14 @@ def world_sizes(task: str, body: np.ndarray) -> dict[str, int]:
     """Counts of the scene of `body` in `task`'s world, as the kernel sees them."""
     world = load_world(task)
     mesh = combine(build_mesh(body, "robot", world.robot_cell), world).mesh
-    fixed = np.zeros(mesh.n_points, bool)
-    fixed[mesh.voxel_points[mesh.voxel_material == FIXED].reshape(-1)] = True
+    fixed = fixed_points(mesh)
     inert = inert_edges(mesh)
     beside_moving = integrated_points(mesh) & fixed
     surface = (side_flags(mesh) & 1).any(axis=1)
     pinned = fixed[mesh.voxel_points].all(axis=1)
     return {
         "points": mesh.n_points, "moving points": int(np.count_nonzero(~fixed)),
-        "fixed beside moving": int(np.count_nonzero(fixed & beside_moving)),
+        "fixed beside moving": int(np.count_nonzero(beside_moving)),
         "fixed deeper": int(np.count_nonzero(fixed & ~beside_moving)),
         "springs": mesh.n_edges, "live springs": int(np.count_nonzero(~inert)),
         "inert springs": int(np.count_nonzero(inert)),

@@ -205,6 +205,13 @@ def object_mesh(body: np.ndarray, origin: tuple[int, int]) -> Mesh:
     )
 
 
+def fixed_points(mesh: Mesh) -> np.ndarray:
+    """(n_points,) bool: the corners of fixed voxels, which never move."""
+    fixed = np.zeros(mesh.n_points, bool)
+    fixed[mesh.voxel_points[mesh.voxel_material == FIXED].reshape(-1)] = True
+    return fixed
+
+
 def integrated_points(mesh: Mesh) -> np.ndarray:
     """(n_points,) bool: the points whose RK4 stages reach a moving point, which the kernel integrates.
 
@@ -213,8 +220,7 @@ def integrated_points(mesh: Mesh) -> np.ndarray:
     fixed points with a spring to a moving point are integrated; a fixed point deeper in (every
     spring of it to a fixed point) keeps its position, and its stage positions reach only springs
     whose forces no moving point feels."""
-    fixed = np.zeros(mesh.n_points, bool)
-    fixed[mesh.voxel_points[mesh.voxel_material == FIXED].reshape(-1)] = True
+    fixed = fixed_points(mesh)
     integrated = ~fixed
     integrated[mesh.edge_ends[~fixed[mesh.edge_ends].all(axis=1)].reshape(-1)] = True
     return integrated
