@@ -534,6 +534,68 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
     return overlaps
 
 
+SPRING_GROUP = 4
+
+
+@ti.func
+def spring_groups(SP: tmpl, SX: tmpl, SY: tmpl, ne, EA: tmpl, EB: tmpl, EK: tmpl, rest: tmpl, goal: tmpl, first):
+    """stage_forces' spring loop on global rows, SPRING_GROUP edges at a time: every read of a
+    group, then its arithmetic, then its writes, so that LLVM's straight-line vectoriser can
+    pack the group's square roots and divisions without proving that the writes miss the reads.
+    Returns the first edge not done (the rest: stage_forces' own loop)."""
+    groups = ne // SPRING_GROUP
+    for g in range(groups):
+        e0 = g * SPRING_GROUP
+        ux = ti.Vector.zero(float, SPRING_GROUP)
+        uy = ti.Vector.zero(float, SPRING_GROUP)
+        gl = ti.Vector.zero(float, SPRING_GROUP)
+        rs = ti.Vector.zero(float, SPRING_GROUP)
+        ks = ti.Vector.zero(float, SPRING_GROUP)
+        for k in ti.static(range(SPRING_GROUP)):
+            ia = EA[e0 + k]
+            ib = EB[e0 + k]
+            ux[k] = SP[2 * ia] - SP[2 * ib]
+            uy[k] = SP[2 * ia + 1] - SP[2 * ib + 1]
+            gl[k] = goal[e0 + k]
+            rs[k] = rest[e0 + k]
+            ks[k] = EK[e0 + k]
+        d = ti.sqrt(ux * ux + uy * uy)
+        r = ti.select(first, d + (gl - d) * REST_CONVERGENCE, rs)
+        s = (d - r) * ks / d
+        fx = s * ux
+        fy = s * uy
+        for k in ti.static(range(SPRING_GROUP)):
+            rest[e0 + k] = r[k]
+            SX[e0 + k] = fx[k]
+            SY[e0 + k] = fy[k]
+    return groups * SPRING_GROUP
+
+
+@ti.func
+def scatter_groups(F: tmpl, SX: tmpl, SY: tmpl, ne, E: tmpl, sign: ti.template()):
+    """stage_forces' scatter of one end's spring forces (sign -1: first ends, 1: second ends) on
+    global rows, SPRING_GROUP edges at a time: a group's indices and forces are read before its
+    additions, which keep their order. Returns the first edge not done."""
+    groups = ne // SPRING_GROUP
+    for g in range(groups):
+        e0 = g * SPRING_GROUP
+        i = ti.Vector.zero(ti.i32, SPRING_GROUP)
+        fx = ti.Vector.zero(float, SPRING_GROUP)
+        fy = ti.Vector.zero(float, SPRING_GROUP)
+        for k in ti.static(range(SPRING_GROUP)):
+            i[k] = E[e0 + k]
+            fx[k] = SX[e0 + k]
+            fy[k] = SY[e0 + k]
+        for k in ti.static(range(SPRING_GROUP)):
+            if ti.static(sign < 0):
+                F[2 * i[k]] += -fx[k]
+                F[2 * i[k] + 1] += -fy[k]
+            else:
+                F[2 * i[k]] += fx[k]
+                F[2 * i[k] + 1] += fy[k]
+    return groups * SPRING_GROUP
+
+
 @ti.func
 def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne, EA: tmpl, EB: tmpl,
                  EK: tmpl, rest: tmpl, goal: tmpl, first, L: tmpl, n_int, listed: tmpl):
@@ -545,7 +607,10 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
     positions are the substep's positions, so the same edge lengths also move the rest lengths
     towards the actuator goals (spec §3.3) before the springs use them. F is complete for the
     n_int integrated points (coordinate()); the others' is never read."""
-    for e in range(ne):
+    e_from = 0
+    if ti.static(listed):
+        e_from = spring_groups(SP, SX, SY, ne, EA, EB, EK, rest, goal, first)
+    for e in range(e_from, ne):
         u = point(SP, EA[e]) - point(SP, EB[e])
         d = length(u)
         if first:
@@ -555,11 +620,17 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
         SY[e] = su[1]
     for j in range(2 * n):
         F[j] = 0.0
-    for e in range(ne):
+    e_from = 0
+    if ti.static(listed):
+        e_from = scatter_groups(F, SX, SY, ne, EA, -1.0)
+    for e in range(e_from, ne):
         ia = EA[e]
         F[2 * ia] += -SX[e]
         F[2 * ia + 1] += -SY[e]
-    for e in range(ne):
+    e_from = 0
+    if ti.static(listed):
+        e_from = scatter_groups(F, SX, SY, ne, EB, 1.0)
+    for e in range(e_from, ne):
         ib = EB[e]
         F[2 * ib] += SX[e]
         F[2 * ib + 1] += SY[e]
