@@ -11,22 +11,31 @@ other holds each sine action for `--hold` env steps in one launch, so that the l
 per-robot setup and the state copies are paid once per `hold` steps: its rate is what the
 one-step bench would reach if all of that cost nothing. Each round times EvoGym first, then the
 three voxtai batches, moments apart (this kind of VM drifts by tens of percent in minutes);
-ratios are medians of the rounds' ratios. The last column is the kernel's time per robot-step and
-per core, next to the time per robot-step per core that 40x EvoGym allows. Without --vs-evogym
-only voxtai's rates are printed.
+ratios are medians of the rounds' ratios. The next column is the kernel's time per robot-step and
+per core, next to the time per robot-step per core that 40x EvoGym allows. The last is the
+divider's floor: the time per robot-step per core that the square root and the division of every
+live spring in every RK4 stage (EvoGym's arithmetic, which no bit-identical kernel can skip) take
+alone at the machine's vectorised rate (bench_divider.py's contiguous loop, timed here), for the
+batch's mean count of live springs. Without --vs-evogym only voxtai's rates are printed.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import time
 
 import numpy as np
 from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
+from bench_divider import REPEATS, spring_loop
 from voxtai.bench import bench_bodies, run_evogym, sine_schedule, timed_rate
+from voxtai.sim.backend import use_backend
+from voxtai.sim.body import named_body
+from voxtai.sim.kernels import SUBSTEPS
+from voxtai.sim.mesh import build_mesh
 from voxtai.sim.simulator import BatchSim
 from voxtai.sim.tasks import TaskRun
 from voxtai.sim.threads import cpu_threads
@@ -34,6 +43,24 @@ from voxtai.sim.threads import cpu_threads
 SMALL_WORLDS = ["Balancer-v0", "Balancer-v1", "Flipper-v0", "GapJumper-v0", "WingspanMazimizer-v0",
                 "HeightMaximizer-v0"]
 TARGET = 40.0
+RK4_STAGES = 4
+
+
+def divider_ns(precision: str) -> float:
+    """Nanoseconds per square root and division on one thread, vectorised (best of 5)."""
+    use_backend("cpu", precision)
+    real = np.float64 if precision == "f64" else np.float32
+    mesh = build_mesh(named_body("biped"))
+    ends = mesh.edge_ends.astype(np.int32)
+    k, rest = mesh.edge_k.astype(real), mesh.edge_l0.astype(real) * real(1.02)
+    pos, out = mesh.pos.astype(real).reshape(-1), np.zeros(1, real)
+    spring_loop(2, 10, ends, k, rest, pos, out)
+    best = math.inf
+    for _ in range(5):
+        start = time.process_time()
+        spring_loop(2, REPEATS, ends, k, rest, pos, out)
+        best = min(best, time.process_time() - start)
+    return best / (REPEATS * mesh.n_edges) * 1e9
 
 
 class TaskBatches:
@@ -46,6 +73,7 @@ class TaskBatches:
         self.run = TaskRun(self.stepped, task)
         self.bare = BatchSim(bodies, precision=precision, task=task)
         self.held = BatchSim(bodies, precision=precision, task=task)
+        self.live_springs = float(self.held.topology.counts[:, 6].double().mean())
         self.hold, self.t = hold, 0
         self.one_step()  # the kernels' first launch (compile or cache load), untimed
         self.bare_step()
@@ -64,8 +92,10 @@ class TaskBatches:
         self.t += 1
 
 
-def row(evogym: np.ndarray, stepped: np.ndarray, bare: np.ndarray, held: np.ndarray, threads: int) -> list[str]:
-    """A task's cells: each voxtai rate with its ratio (medians of the rounds' ratios) where EvoGym ran."""
+def row(evogym: np.ndarray, stepped: np.ndarray, bare: np.ndarray, held: np.ndarray, threads: int,
+        floor_us: float) -> list[str]:
+    """A task's cells: each voxtai rate with its ratio (medians of the rounds' ratios) where EvoGym
+    ran, the kernel's time per robot-step and core, and the divider's floor."""
     def rate(r):
         if np.isnan(evogym).any():
             return f"{np.median(r):,.0f}"
@@ -73,9 +103,10 @@ def row(evogym: np.ndarray, stepped: np.ndarray, bare: np.ndarray, held: np.ndar
 
     per_core = f"{threads / np.median(held) * 1e6:.1f}"
     if np.isnan(evogym).any():
-        return ["-", rate(stepped), rate(bare), rate(held), per_core]
+        return ["-", rate(stepped), rate(bare), rate(held), per_core, f"{floor_us:.1f}"]
     allowed = threads / (TARGET * np.median(evogym)) * 1e6
-    return [f"{np.median(evogym):,.0f}", rate(stepped), rate(bare), rate(held), f"{per_core} ({allowed:.1f})"]
+    return [f"{np.median(evogym):,.0f}", rate(stepped), rate(bare), rate(held), f"{per_core} ({allowed:.1f})",
+            f"{floor_us:.1f}"]
 
 
 def main() -> None:
@@ -92,8 +123,9 @@ def main() -> None:
     table = Table(title=f"batch {args.batch}, {args.precision}:{versus} medians of {args.rounds} rounds")
     for col in ("task", "EvoGym robot-steps/s", "bench (1 step per launch)", "no task layer (1 per launch)",
                 f"kernel alone ({args.hold} per launch)",
-                "kernel us per robot-step per core (40x allows)"):
+                "kernel us per robot-step per core (40x allows)", "divider floor us"):
         table.add_column(col, justify="right")
+    ns = divider_ns(args.precision)
     with Progress(transient=True) as progress:
         bar = progress.add_task("timing", total=len(args.tasks) * args.rounds)
         for task in args.tasks:
@@ -105,9 +137,11 @@ def main() -> None:
                 bare.append(timed_rate(batches.bare, batches.bare_step, args.steps))
                 held.append(timed_rate(batches.held, batches.held_steps, max(1, args.steps // args.hold)))
                 progress.advance(bar)
-            table.add_row(task, *row(*map(np.array, (evogym, stepped, bare, held)), cpu_threads()))
+            floor_us = batches.live_springs * RK4_STAGES * SUBSTEPS * ns / 1e3
+            table.add_row(task, *row(*map(np.array, (evogym, stepped, bare, held)), cpu_threads(), floor_us))
             del batches
     Console().print(table)
+    print(f"divider: {ns:.2f} ns per square root and division (one thread, vectorised, {args.precision})")
 
 
 if __name__ == "__main__":

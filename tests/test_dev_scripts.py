@@ -13,7 +13,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def run_script(*args: str) -> str:
-    done = subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    env = {**os.environ, "COLUMNS": "200"}  # rich tables on one line per row
+    done = subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
     assert done.returncode == 0, done.stderr[-2000:]
     return done.stdout
 
@@ -38,10 +39,14 @@ def test_bench_divider_times_three_loops():
 def test_bench_bound_times_the_bench_and_the_held_kernel():
     out = run_script("scripts/bench_bound.py", "--tasks", "Flipper-v0", "--batch", "4", "--steps", "4", "--hold", "2",
                      "--rounds", "1")
-    cells = re.search(r"Flipper-v0\s*│\s*-" + r"\s*│\s*([0-9,.]+)" * 4, out)
+    cells = re.search(r"Flipper-v0\s*│\s*-" + r"\s*│\s*([0-9,.]+)" * 5, out)
     assert cells, out
     rates = [float(c.replace(",", "")) for c in cells.groups()]
-    assert all(r > 0 for r in rates)  # bench, no task layer, held (robot-steps/s), us per robot-step
+    assert all(r > 0 for r in rates)  # bench, no task layer, held (robot-steps/s), us per robot-step, floor
+    floor_us, kernel_us = rates[4], rates[3]
+    assert floor_us < kernel_us  # the divider's work is part of the kernel's
+    divider = float(re.search(r"divider: ([0-9.]+) ns per square root and division", out).group(1))
+    assert 0.1 < divider < 50
 
 
 @pytest.mark.slow
