@@ -603,7 +603,9 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
     edge's second end), drag, gravity, contacts, the y<0 plane.
 
     The spring loop has no scatter and writes its x and y parts to separate arrays (SX, SY), so
-    it vectorises; the scatters that follow keep the order. In the first RK4 stage the stage
+    it vectorises on thread-local arrays; the scatters that follow keep the order. On the global
+    rows of a spilled entry (`listed`) spring_groups() and scatter_groups() do the edges in groups
+    of SPRING_GROUP, reads before writes, and these loops the last few. In the first RK4 stage the stage
     positions are the substep's positions, so the same edge lengths also move the rest lengths
     towards the actuator goals (spec §3.3) before the springs use them. F is complete for the
     n_int integrated points (coordinate()); the others' is never read."""
