@@ -716,8 +716,9 @@ def plot(
 def publish(
     study_dir: Path = typer.Argument(..., help="a finished study (voxtai study --out DIR)"),
     out: Path = typer.Option(..., "--out", help="new directory for the data-only copy"),
-    unfinished: bool = typer.Option(False, "--unfinished", help="a study under way: carry its finished runs and "
-                                    "transfer slices, to continue it on another machine"),
+    unfinished: bool = typer.Option(False, "--unfinished", help="a study under way: carry its finished runs, the "
+                                    "logs of its unfinished ones and its transfer slices, to continue it on "
+                                    "another machine"),
     generation: Optional[List[int]] = typer.Option(None, "--generation", help="with --unfinished: also keep "
                                                    "the champions of these generations (the transfer's)"),
 ):
