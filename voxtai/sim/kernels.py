@@ -540,9 +540,10 @@ SPRING_GROUP = 4
 @ti.func
 def spring_groups(SP: tmpl, SX: tmpl, SY: tmpl, ne, EA: tmpl, EB: tmpl, EK: tmpl, rest: tmpl, goal: tmpl, first):
     """stage_forces' spring loop on global rows, SPRING_GROUP edges at a time: every read of a
-    group, then its arithmetic, then its writes, so that LLVM's straight-line vectoriser can
-    pack the group's square roots and divisions without proving that the writes miss the reads.
-    Returns the first edge not done (the rest: stage_forces' own loop)."""
+    group, then its arithmetic, then its writes: LLVM cannot tell a write to a global row from
+    the rows it reads, and per edge it reloaded every row's address and shape after each write.
+    The group stays scalar (its square roots are not packed). Returns the first edge not done
+    (the rest: stage_forces' own loop)."""
     groups = ne // SPRING_GROUP
     for g in range(groups):
         e0 = g * SPRING_GROUP
