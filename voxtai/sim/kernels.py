@@ -538,6 +538,18 @@ SPRING_GROUP = 4
 
 
 @ti.func
+def rest_towards(d, goal):
+    """A rest length moved from the edge's length d towards its actuator goal (spec §3.3)."""
+    return d + (goal - d) * REST_CONVERGENCE
+
+
+@ti.func
+def spring_scale(d, rest, k):
+    """The spring force along an edge of length d, per unit of the edge vector."""
+    return (d - rest) * k / d
+
+
+@ti.func
 def spring_groups(SP: tmpl, SX: tmpl, SY: tmpl, ne, EA: tmpl, EB: tmpl, EK: tmpl, rest: tmpl, goal: tmpl, first):
     """stage_forces' spring loop on global rows, SPRING_GROUP edges at a time: every read of a
     group, then its arithmetic, then its writes: LLVM cannot tell a write to a global row from
@@ -561,8 +573,8 @@ def spring_groups(SP: tmpl, SX: tmpl, SY: tmpl, ne, EA: tmpl, EB: tmpl, EK: tmpl
             rs[k] = rest[e0 + k]
             ks[k] = EK[e0 + k]
         d = ti.sqrt(ux * ux + uy * uy)
-        r = ti.select(first, d + (gl - d) * REST_CONVERGENCE, rs)
-        s = (d - r) * ks / d
+        r = ti.select(first, rest_towards(d, gl), rs)
+        s = spring_scale(d, r, ks)
         fx = s * ux
         fy = s * uy
         for k in ti.static(range(SPRING_GROUP)):
@@ -617,8 +629,8 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
         u = point(SP, EA[e]) - point(SP, EB[e])
         d = length(u)
         if first:
-            rest[e] = d + (goal[e] - d) * REST_CONVERGENCE
-        su = (d - rest[e]) * EK[e] / d * u
+            rest[e] = rest_towards(d, goal[e])
+        su = spring_scale(d, rest[e], EK[e]) * u
         SX[e] = su[0]
         SY[e] = su[1]
     for j in range(2 * n):
