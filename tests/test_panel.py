@@ -46,7 +46,7 @@ population = 4
 """
 
 
-@pytest.mark.slow  # two tasks' episodes, one env step at a time, and their gaits rendered: about 25 s
+@pytest.mark.slow  # two tasks' episodes, one env step at a time, and their gaits rendered: about 45 s
 @pytest.mark.usefixtures("kernel_cache")
 def test_a_two_task_study_answers_per_task_and_across_and_replots_the_same(tmp_path):
     config = tmp_path / "panel.toml"
@@ -65,3 +65,31 @@ def test_a_two_task_study_answers_per_task_and_across_and_replots_the_same(tmp_p
     assert result.exit_code == 0, result.output
     assert (again / "panel.md").read_text() == table and (again / "panel.csv").read_bytes() == (out / "panel.csv").read_bytes()
     assert (again / "Jumper-v0" / "report.md").read_bytes() == (out / "Jumper-v0" / "report.md").read_bytes()
+    # Published with a Walker-v0 study committed elsewhere as its reference: the copy keeps the
+    # per-task reports and figures and the panel's table, and its replot reads the reference where it lies.
+    walker = tmp_path / "walker.toml"
+    walker.write_text(PANEL.replace('tasks = ["Climber-v0", "Jumper-v0"]', ""))
+    result = CliRunner().invoke(app, ["study", "--config", str(walker), "--out", str(tmp_path / "repro")])
+    assert result.exit_code == 0, result.output
+    published = tmp_path / "results" / "tasks"
+    references = [str(tmp_path / "repro" / f"coopt-{c}") for c in ("modular", "global")]
+    result = CliRunner().invoke(app, ["publish", str(out), "--out", str(published),
+                                      *(a for r in references for a in ("--reference", r))])
+    assert result.exit_code == 0, result.output
+    assert (published / "references.toml").read_text().endswith(
+        'runs = ["../../repro/coopt-modular", "../../repro/coopt-global"]\n')
+    assert (published / "panel.md").read_bytes() == (out / "panel.md").read_bytes()
+    assert (published / "Climber-v0" / "report.md").exists() and (published / "figures" / "panel_effects.png").exists()
+    assert (published / "Jumper-v0" / "figures" / "fig3_coopt.png").exists()
+    replot = tmp_path / "replot"
+    result = CliRunner().invoke(app, ["plot", str(published), "--out", str(replot)])
+    assert result.exit_code == 0, result.output
+    assert "6 run(s)" in result.output and not (replot / "Walker-v0").exists()  # the reference in the panel only
+    with_walker = (replot / "panel.md").read_text()
+    assert with_walker.count("| Walker-v0 |") == with_walker.count("| Climber-v0 |") == 3
+    direct = tmp_path / "direct"
+    result = CliRunner().invoke(app, ["plot", str(out), *references, "--out", str(direct)])
+    assert result.exit_code == 0, result.output
+    assert (direct / "panel.md").read_text() == with_walker
+    result = CliRunner().invoke(app, ["publish", str(out), "--out", str(tmp_path / "bad"), "--reference", str(out)])
+    assert result.exit_code == 1 and "not a run directory" in result.output

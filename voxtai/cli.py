@@ -721,6 +721,9 @@ def publish(
                                     "another machine"),
     generation: Optional[List[int]] = typer.Option(None, "--generation", help="with --unfinished: also keep "
                                                    "the champions of these generations (the transfer's)"),
+    reference: Optional[List[Path]] = typer.Option(None, "--reference", help="a finished run committed "
+                                                   "elsewhere that the figures include (a task panel's "
+                                                   "Walker-v0: results/repro/coopt-modular), read where it is"),
 ):
     """A finished study's data-only copy (logs, genealogy.csv.xz, champions, figures, report) that
     voxtai plot reads back; no checkpoints."""
@@ -728,7 +731,7 @@ def publish(
 
     if generation and not unfinished:
         raise VoxtaiError("--generation goes with --unfinished (a finished study keeps its last generation)")
-    written = publish_study(study_dir, out, unfinished, tuple(generation or ()))
+    written = publish_study(study_dir, out, unfinished, tuple(generation or ()), tuple(reference or ()))
     console.print(f"{out}/: {len(written)} files, {size_mb(written):.1f} MB")
 
 

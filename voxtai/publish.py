@@ -3,25 +3,35 @@ paper's supplement keeps of it.
 
 Kept per run: config.toml, fitness.csv, genealogy.csv packed (genealogy.csv.xz, for Fig. 10)
 and the final champions' genomes (genomes/rep*_gen<last>.npz, for Fig. 4 and re-evaluation);
-of the study: transfer/transfer.csv, figures/, report.md/.csv and claims.md/.csv. Never
-checkpoints, logs of unfinished runs, or intermediate genomes.
+of the study: transfer/transfer.csv, its figures/ folders, report.md/.csv and claims.md/.csv (a
+task panel's per task, in <task>/) and a panel's panel.md/.csv; references.toml naming runs that
+the figures read from where they are committed (--reference). Never checkpoints, logs of
+unfinished runs, or intermediate genomes.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import json
+import os
 from pathlib import Path
 
+from voxtai.analysis.results import REFERENCES
 from voxtai.errors import VoxtaiError
 from voxtai.files import atomic_write, check_output_dir, pack_log, packed_log
 from voxtai.experiments.transfer import saved_generations
 
-STUDY_FILES = ("report.md", "report.csv", "claims.md", "claims.csv", "transfer/transfer.csv")
+REPORT_FILES = ("report.md", "report.csv", "claims.md", "claims.csv", "panel.md", "panel.csv")
 
 
-def publish(study: Path, out: Path, unfinished: bool = False, generations: tuple[int, ...] = ()) -> list[Path]:
+def publish(study: Path, out: Path, unfinished: bool = False, generations: tuple[int, ...] = (),
+            references: tuple[Path, ...] = ()) -> list[Path]:
     """Copy the kept files of `study` into `out` (a new or empty directory); returns them.
+
+    `references`: runs committed elsewhere that the study's figures include (a task
+    panel's Walker-v0, from the reproduction study), named in out/references.toml by their paths
+    relative to `out`, so that `voxtai plot out` reads them where they lie.
 
     `unfinished`: a study still under way gives what it has done so far, in the form `voxtai
     study` continues from once copied back to the study's own path (its transfer slices name
@@ -46,6 +56,9 @@ def publish(study: Path, out: Path, unfinished: bool = False, generations: tuple
                           f"nothing to carry")
     if out.exists() and any(out.iterdir()):
         raise VoxtaiError(f"{out}: exists and is not empty")
+    for ref in map(Path, references):
+        if not (ref / "config.toml").is_file() or not (ref / "fitness.csv").is_file():
+            raise VoxtaiError(f"--reference {ref}: not a run directory (no config.toml and fitness.csv)")
     written = []
 
     def copy(src: Path, rel: Path) -> None:
@@ -69,20 +82,27 @@ def publish(study: Path, out: Path, unfinished: bool = False, generations: tuple
         for g in sorted({saved[-1]} | (set(generations) & set(saved) if unfinished else set())):
             for genome in sorted((run / "genomes").glob(f"rep*_gen{g:05d}.npz")):
                 copy(genome, rel / "genomes" / genome.name)
-    for name in STUDY_FILES:
-        if (study / name).exists():
-            copy(study / name, Path(name))
-    table = out / "transfer" / "transfer.csv"
+    for name in REPORT_FILES:
+        for report in sorted(study.rglob(name)):
+            copy(report, report.relative_to(study))
+    table = study / "transfer" / "transfer.csv"
     if table.exists():
-        atomic_write(table, _runs_named_within(table.read_bytes(), study))
+        atomic_write(out / "transfer" / "transfer.csv", _runs_named_within(table.read_bytes(), study))
+        written.append(out / "transfer" / "transfer.csv")
     if unfinished:  # finished parts and slices of transfer tables (settings.json says what they hold)
         for f in sorted((study / "transfer").rglob("*")) if (study / "transfer").is_dir() else []:
             slices_done = f.name == "settings.json" and any(f.parent.glob("*.csv"))  # else it carries nothing
             if f.is_file() and (f.suffix == ".csv" or slices_done):
                 copy(f, f.relative_to(study))
-    if (study / "figures").is_dir():
-        for figure in sorted((study / "figures").iterdir()):
-            copy(figure, Path("figures") / figure.name)
+    for folder in sorted(f for f in study.rglob("figures") if f.is_dir()):
+        for figure in sorted(f for f in folder.iterdir() if f.is_file()):
+            copy(figure, figure.relative_to(study))
+    if references:
+        named = ", ".join(json.dumps(Path(os.path.relpath(Path(r).resolve(), out.resolve())).as_posix())
+                          for r in references)
+        listing = f"# Runs this study's figures read from where they are committed (paths relative to this folder)\nruns = [{named}]\n"
+        atomic_write(out / REFERENCES, listing.encode())
+        written.append(out / REFERENCES)
     return written
 
 

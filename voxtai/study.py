@@ -309,21 +309,23 @@ def slice_announcer(label: str, announce: Callable[[str], None]) -> Callable[[fl
 
 def plot_results(paths: list[Path], figure_dir: Path, report_dir: Path) -> dict:
     """The figures and the statistics report from whichever runs and transfer tables `paths` hold;
-    runs of several tasks (a task panel) each task's in `<task>/`, then the panel's summary."""
-    from voxtai.analysis.results import find_runs
+    runs of several tasks (a task panel) each task's in `<task>/`, then the panel's summary, which
+    also reads the runs a folder's references.toml names (publish --reference)."""
+    from voxtai.analysis.results import find_runs, referenced_runs
 
     runs, tables = find_runs(paths)
-    tasks = sorted({r.config.task for r in runs}, key=TASK_NAMES.index)
+    references = referenced_runs(paths, runs)  # in the panel only: their own figures are where they lie
+    tasks = sorted({r.config.task for r in runs + references}, key=TASK_NAMES.index)
     if len(tasks) <= 1:
-        return _plot_group(runs, tables, figure_dir, report_dir)
+        return _plot_group(runs + references, tables, figure_dir, report_dir)
     figures = []
-    for task in tasks:
+    for task in sorted({r.config.task for r in runs}, key=TASK_NAMES.index):
         mine = [r for r in runs if r.config.task == task]
         homes = {r.path.parent for r in mine}
         figures += _plot_group(mine, [t for t in tables if any(t.is_relative_to(h) for h in homes)],
                                figure_dir / task, report_dir / task)["figures"]
-    made = plot_panel(runs, tasks, figure_dir, report_dir)
-    return {"runs": runs, "tables": tables, "figures": figures + made["figures"], **made}
+    made = plot_panel(runs + references, tasks, figure_dir, report_dir)
+    return {**made, "runs": runs + references, "tables": tables, "figures": figures + made["figures"]}
 
 
 def plot_panel(runs, tasks: list[str], figure_dir: Path, report_dir: Path) -> dict:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from voxtai.evolve.config import RunConfig, load_config
+from voxtai.evolve.config import RunConfig, load_config, read_toml
 from voxtai.errors import VoxtaiError
 from voxtai.files import PACKED_SUFFIXES, packed_log
 
@@ -128,6 +128,32 @@ def find_runs(paths: list[Path]) -> tuple[list[RunData], list[Path]]:
     if not runs and not tables:
         raise VoxtaiError(f"no runs or transfer tables found under {', '.join(map(str, paths))}")
     return runs, tables
+
+
+REFERENCES = "references.toml"  # a published study's runs that are committed elsewhere (voxtai publish --reference)
+
+
+def referenced_runs(paths: list[Path], skip: list[RunData] = ()) -> list[RunData]:
+    """The runs that the folders in `paths` name in their references.toml (paths relative to the
+    folder), those in `skip` left out: a task panel's Walker-v0 rows from the reproduction study,
+    read where that study is committed rather than copied."""
+    seen = {r.path.resolve() for r in skip}
+    found = []
+    for folder in (Path(p) for p in paths):
+        listing = folder / REFERENCES
+        if not listing.is_file():
+            continue
+        named = read_toml(listing, "references").get("runs")
+        if not isinstance(named, list) or not all(isinstance(n, str) for n in named):
+            raise VoxtaiError(f"{listing}: runs must be a list of run directories (paths relative to {folder})")
+        for name in named:
+            run = (folder / name).resolve()
+            if not (run / "config.toml").is_file():
+                raise VoxtaiError(f"{listing}: {name}: no run directory there ({run})")
+            if run not in seen:
+                seen.add(run)
+                found.append(load_run(run))
+    return found
 
 
 TRANSFER_INTS = ("rep", "generation", "distance", "neighbour")
