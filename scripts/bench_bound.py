@@ -16,7 +16,11 @@ per core, next to the time per robot-step per core that 40x EvoGym allows. The l
 divider's floor: the time per robot-step per core that the square root and the division of every
 live spring in every RK4 stage (EvoGym's arithmetic, which no bit-identical kernel can skip) take
 alone at the machine's vectorised rate (bench_divider.py's contiguous loop, timed here), for the
-batch's mean count of live springs. Without --vs-evogym only voxtai's rates are printed.
+batch's mean count of live springs. "spring loop us" is the same count at the rate of the kernel's
+own spring loop, timed here on its path for that world (thread-local arrays, or a spilled entry's
+global rows, where Taichi's code for it stays scalar): what the spring forces alone cost a
+robot-step of this kernel, however fast everything else were. Without --vs-evogym only voxtai's
+rates are printed.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
-from bench_divider import REPEATS, spring_loop
+from bench_divider import REPEATS, spilled_ns, spring_loop
 from voxtai.bench import bench_bodies, run_evogym, sine_schedule, timed_rate
 from voxtai.sim.backend import use_backend
 from voxtai.sim.body import named_body
@@ -46,21 +50,27 @@ TARGET = 40.0
 RK4_STAGES = 4
 
 
-def divider_ns(precision: str) -> float:
-    """Nanoseconds per square root and division on one thread, vectorised (best of 5)."""
+def loop_ns(precision: str) -> dict[str, float]:
+    """Nanoseconds per edge on one thread (best of 5) of bench_divider's loops: the divider alone
+    (a square root and a division, vectorised), the kernel's spring loop on thread-local arrays
+    and on a spilled entry's global rows."""
     use_backend("cpu", precision)
     real = np.float64 if precision == "f64" else np.float32
     mesh = build_mesh(named_body("biped"))
     ends = mesh.edge_ends.astype(np.int32)
     k, rest = mesh.edge_k.astype(real), mesh.edge_l0.astype(real) * real(1.02)
     pos, out = mesh.pos.astype(real).reshape(-1), np.zeros(1, real)
-    spring_loop(2, 10, ends, k, rest, pos, out)
-    best = math.inf
-    for _ in range(5):
-        start = time.process_time()
-        spring_loop(2, REPEATS, ends, k, rest, pos, out)
-        best = min(best, time.process_time() - start)
-    return best / (REPEATS * mesh.n_edges) * 1e9
+    times = {}
+    for name, variant in (("divider", 2), ("local", 0)):
+        spring_loop(variant, 10, ends, k, rest, pos, out)
+        best = math.inf
+        for _ in range(5):
+            start = time.process_time()
+            spring_loop(variant, REPEATS, ends, k, rest, pos, out)
+            best = min(best, time.process_time() - start)
+        times[name] = best / (REPEATS * mesh.n_edges) * 1e9
+    times["spilled"] = spilled_ns(mesh, real)
+    return times
 
 
 class TaskBatches:
@@ -93,9 +103,9 @@ class TaskBatches:
 
 
 def row(evogym: np.ndarray, stepped: np.ndarray, bare: np.ndarray, held: np.ndarray, threads: int,
-        floor_us: float) -> list[str]:
+        floor_us: float, springs_us: float) -> list[str]:
     """A task's cells: each voxtai rate with its ratio (medians of the rounds' ratios) where EvoGym
-    ran, the kernel's time per robot-step and core, and the divider's floor."""
+    ran, the kernel's time per robot-step and core, the divider's floor and the spring loop's."""
     def rate(r):
         if np.isnan(evogym).any():
             return f"{np.median(r):,.0f}"
@@ -103,10 +113,10 @@ def row(evogym: np.ndarray, stepped: np.ndarray, bare: np.ndarray, held: np.ndar
 
     per_core = f"{threads / np.median(held) * 1e6:.1f}"
     if np.isnan(evogym).any():
-        return ["-", rate(stepped), rate(bare), rate(held), per_core, f"{floor_us:.1f}"]
+        return ["-", rate(stepped), rate(bare), rate(held), per_core, f"{floor_us:.1f}", f"{springs_us:.1f}"]
     allowed = threads / (TARGET * np.median(evogym)) * 1e6
     return [f"{np.median(evogym):,.0f}", rate(stepped), rate(bare), rate(held), f"{per_core} ({allowed:.1f})",
-            f"{floor_us:.1f}"]
+            f"{floor_us:.1f}", f"{springs_us:.1f}"]
 
 
 def main() -> None:
@@ -123,9 +133,9 @@ def main() -> None:
     table = Table(title=f"batch {args.batch}, {args.precision}:{versus} medians of {args.rounds} rounds")
     for col in ("task", "EvoGym robot-steps/s", "bench (1 step per launch)", "no task layer (1 per launch)",
                 f"kernel alone ({args.hold} per launch)",
-                "kernel us per robot-step per core (40x allows)", "divider floor us"):
+                "kernel us per robot-step per core (40x allows)", "divider floor us", "spring loop us"):
         table.add_column(col, justify="right")
-    ns = divider_ns(args.precision)
+    ns = loop_ns(args.precision)
     with Progress(transient=True) as progress:
         bar = progress.add_task("timing", total=len(args.tasks) * args.rounds)
         for task in args.tasks:
@@ -137,11 +147,15 @@ def main() -> None:
                 bare.append(timed_rate(batches.bare, batches.bare_step, args.steps))
                 held.append(timed_rate(batches.held, batches.held_steps, max(1, args.steps // args.hold)))
                 progress.advance(bar)
-            floor_us = batches.live_springs * RK4_STAGES * SUBSTEPS * ns / 1e3
-            table.add_row(task, *row(*map(np.array, (evogym, stepped, bare, held)), cpu_threads(), floor_us))
+            per_edge_us = batches.live_springs * RK4_STAGES * SUBSTEPS / 1e3
+            springs_us = per_edge_us * ns["spilled" if batches.held.spilled else "local"]
+            table.add_row(task, *row(*map(np.array, (evogym, stepped, bare, held)), cpu_threads(),
+                                     per_edge_us * ns["divider"], springs_us))
             del batches
     Console().print(table)
-    print(f"divider: {ns:.2f} ns per square root and division (one thread, vectorised, {args.precision})")
+    print(f"ns per edge, one thread, {args.precision}: divider (square root and division, vectorised) "
+          f"{ns['divider']:.2f}; the kernel's spring loop on thread-local arrays {ns['local']:.2f}, on a "
+          f"spilled entry's global rows {ns['spilled']:.2f}")
 
 
 if __name__ == "__main__":

@@ -8,16 +8,20 @@ spring force as kernels.stage_forces computes it (edge ends gathered from the fl
 the same loop with the square root and division replaced by multiplications (the gathers and the
 rest); a square root and a division per edge on contiguous values (the divider alone, vectorised
 by LLVM). When all three are about equal, neither removing the divisions nor removing the gathers
-would make the loop faster.
+would make the loop faster. A fourth: the kernel's spring loop as a large world's entry runs it
+(kernels.spring_groups on rows of a flat global array, ten bodies' springs), whose code Taichi
+leaves scalar: LLVM cannot tell its writes from the rows it reads.
 """
 
 import argparse
+import math
 import time
 
 import numpy as np
 import taichi as ti
 
 from voxtai.sim.body import named_body
+from voxtai.sim.kernels import FlatView, spring_groups
 from voxtai.sim.mesh import build_mesh
 
 arr = ti.types.ndarray()
@@ -59,6 +63,56 @@ def spring_loop(variant: ti.template(), reps: ti.i32, ends: arr, k: arr, rest: a
         out[0] = total
 
 
+SPILLED_COPIES = 10  # bodies side by side in the spilled loop's rows: as many springs as a large world's
+
+
+@ti.kernel
+def spilled_spring_loop(reps: ti.i32, ne: ti.i32, row: ti.i32, reals: arr, ints: arr):
+    """The spring loop as the kernel runs it on a spilled entry (kernels.spring_groups), on rows
+    of one flat global array as BatchSim's scratch holds them; every fourth repetition is an RK4
+    first stage, which also moves the rest lengths."""
+    ti.loop_config(serialize=True)
+    for _ in range(1):
+        for r in range(reps):
+            rows = ti.static(spilled_views(reals, ints, row))
+            spring_groups(rows[0], rows[1], rows[2], ne, rows[3], rows[4], rows[5], rows[6], rows[7], r % 4 == 0)
+            reals[0] += reals[row + r % ne] * 1e-30  # keeps every repetition live
+
+
+def spilled_views(reals, ints, row):
+    """spring_groups' rows (SP, SX, SY, EA, EB, EK, rest, goal) in spilled_rows()' arrays."""
+    real = [FlatView(reals, j * row) for j in range(6)]
+    return (*real[:3], FlatView(ints, 0), FlatView(ints, row), *real[3:])
+
+
+def spilled_rows(mesh, dtype, copies: int = SPILLED_COPIES):
+    """`copies` of the mesh side by side in spilled_spring_loop's rows (positions, forces x and y,
+    stiffnesses, rest lengths, goals; ends): the edge count, a multiple of four, and the rows."""
+    n_p, ne = mesh.pos.shape[0], (mesh.n_edges * copies) // 4 * 4
+    row = max(2 * n_p * copies, ne)
+    ends = (mesh.edge_ends[None] + n_p * np.arange(copies)[:, None, None]).reshape(-1, 2)[:ne]
+    pos = (mesh.pos[None] + np.array([[[10.0 * c, 0.0]] for c in range(copies)])).reshape(-1)
+    reals, ints = np.zeros(6 * row, dtype), np.zeros(2 * row, np.int32)
+    reals[: pos.size] = pos
+    reals[3 * row: 3 * row + ne] = np.tile(mesh.edge_k, copies)[:ne]
+    reals[4 * row: 4 * row + ne] = np.tile(mesh.edge_l0, copies)[:ne] * 1.02
+    reals[5 * row: 5 * row + ne] = np.tile(mesh.edge_l0, copies)[:ne]
+    ints[:ne], ints[row: row + ne] = ends[:, 0], ends[:, 1]
+    return ne, row, reals, ints
+
+
+def spilled_ns(mesh, dtype, repeats: int = REPEATS // 10) -> float:
+    """Nanoseconds per edge of spilled_spring_loop, one thread (best of 5)."""
+    ne, row, reals, ints = spilled_rows(mesh, dtype)
+    spilled_spring_loop(4, ne, row, reals, ints)
+    best = math.inf
+    for _ in range(5):
+        start = time.process_time()
+        spilled_spring_loop(repeats, ne, row, reals, ints)
+        best = min(best, time.process_time() - start)
+    return best / (repeats * ne) * 1e9
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--body", default="biped")
@@ -78,6 +132,8 @@ def main() -> None:
         spring_loop(variant, 10, ends, k, rest, pos, out)
         best = min(_timed(variant, ends, k, rest, pos, out) for _ in range(5))
         print(f"  {name:28s} {best / (REPEATS * mesh.n_edges) * 1e9:6.2f} ns per edge")
+    print(f"  {'spring force, spilled rows':28s} {spilled_ns(mesh, dtype):6.2f} ns per edge "
+          f"({SPILLED_COPIES} bodies' springs in global rows, as a large world's entry)")
 
 
 def _timed(variant, ends, k, rest, pos, out) -> float:

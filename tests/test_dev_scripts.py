@@ -28,10 +28,11 @@ def test_ab_kernel_of_the_installed_kernel_against_itself_is_bit_identical():
     assert 0.2 < median < 5
 
 
-def test_bench_divider_times_three_loops():
+def test_bench_divider_times_four_loops():
     out = run_script("scripts/bench_divider.py", "--body", "worm")
     times = [float(t) for t in re.findall(r"([0-9.]+) ns per edge", out)]
-    assert len(times) == 3 and all(t > 0 for t in times)
+    assert len(times) == 4 and all(t > 0 for t in times)
+    assert times[3] > times[0]  # the spring loop on global rows runs scalar, on thread-local arrays vectorised
     assert "worm: 47 edges" in out
 
 
@@ -39,14 +40,16 @@ def test_bench_divider_times_three_loops():
 def test_bench_bound_times_the_bench_and_the_held_kernel():
     out = run_script("scripts/bench_bound.py", "--tasks", "Flipper-v0", "--batch", "4", "--steps", "4", "--hold", "2",
                      "--rounds", "1")
-    cells = re.search(r"Flipper-v0\s*│\s*-" + r"\s*│\s*([0-9,.]+)" * 5, out)
+    cells = re.search(r"Flipper-v0\s*│\s*-" + r"\s*│\s*([0-9,.]+)" * 6, out)
     assert cells, out
     rates = [float(c.replace(",", "")) for c in cells.groups()]
-    assert all(r > 0 for r in rates)  # bench, no task layer, held (robot-steps/s), us per robot-step, floor
-    floor_us, kernel_us = rates[4], rates[3]
-    assert floor_us < kernel_us  # the divider's work is part of the kernel's
-    divider = float(re.search(r"divider: ([0-9.]+) ns per square root and division", out).group(1))
-    assert 0.1 < divider < 50
+    assert all(r > 0 for r in rates)  # bench, no task layer, held (robot-steps/s), us per robot-step, floors
+    kernel_us, floor_us, springs_us = rates[3:]
+    assert floor_us < springs_us < kernel_us  # the divider's work is part of the spring loop's, which is the kernel's
+    loops = re.search(r"divider \(square root and division, vectorised\) ([0-9.]+); the kernel's spring loop on "
+                      r"thread-local arrays ([0-9.]+), on a spilled entry's global rows ([0-9.]+)", out)
+    divider, local, spilled = map(float, loops.groups())
+    assert 0.1 < divider < local < spilled < 50
 
 
 @pytest.mark.slow
