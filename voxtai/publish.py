@@ -100,7 +100,8 @@ def publish(study: Path, out: Path, unfinished: bool = False, generations: tuple
     if references:
         named = ", ".join(json.dumps(Path(os.path.relpath(Path(r).resolve(), out.resolve())).as_posix())
                           for r in references)
-        listing = f"# Runs this study's figures read from where they are committed (paths relative to this folder)\nruns = [{named}]\n"
+        listing = ("# Runs this study's figures read from where they are committed (paths relative to this "
+                   f"folder)\nruns = [{named}]\n")
         atomic_write(out / REFERENCES, listing.encode())
         written.append(out / REFERENCES)
     return written
