@@ -4,6 +4,7 @@ continued where its bits can change says so in one line."""
 
 import re
 import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -36,6 +37,26 @@ def test_a_new_run_records_this_machine_from_generation_0(finished):
     assert history.machines == [here] and here.arithmetic == ARITHMETIC
     assert here.architecture and here.torch and here.taichi.count(".") == 2 and here.numpy and here.cpu
     assert history.arithmetic_at(0) == ARITHMETIC and History().arithmetic_at(5) == 1
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True)
+    if head.returncode == 0:  # a checkout (CI's fresh clone, a developer's tree): the commit it runs
+        assert re.fullmatch(r"[0-9a-f]{12}(-dirty)?", here.code) and head.stdout.startswith(here.code[:12])
+    else:
+        assert here.code.startswith("voxtai ") or here.code == "unknown"
+
+
+def test_a_record_from_before_runs_kept_their_code_reads_and_a_resume_adds_one_without_a_note(finished, tmp_path,
+                                                                                               capsys):
+    out = tmp_path / "run"
+    shutil.copytree(finished, out)
+    config = out / "config.toml"
+    config.write_text(re.sub(r"^code = .*\n", "", config.read_text(), flags=re.M))
+    _, history = load_config_history(config)
+    assert history.machines[0].code == "" and history.machines[0] == MachineRecord(**{**vars(this_machine(0)),
+                                                                                        "code": ""})
+    code, output = cli(capsys, "coopt", "--resume", "--out", out, "--generations", "3")
+    assert code in (0, None) and "note:" not in output, output  # a commit keeps the bits: recorded, not noted
+    _, history = load_config_history(config)
+    assert [(m.from_generation, m.code) for m in history.machines] == [(0, ""), (3, this_machine(3).code)]
 
 
 def test_a_run_of_another_arithmetic_is_refused_unchanged_or_continued_with_new_arithmetic(finished, tmp_path, capsys):

@@ -201,6 +201,10 @@ class MachineRecord:
     torch: str
     taichi: str
     numpy: str
+    code: str = ""  # voxtai's commit (runs/machine.py: voxtai_code); "" in records made before runs kept it
+
+
+OPTIONAL_FIELDS = {"code"}  # record fields that older config.toml files lack
 
 
 @dataclass
@@ -225,11 +229,12 @@ def _tables(data: dict[str, Any], key: str, kind: type, source: str) -> list:
     """config.toml's [[key]] tables as `kind` records, each field of its declared type."""
     value = data.pop(key, [])
     want = {f.name: f.type for f in fields(kind)}
-    if not isinstance(value, list) or not all(isinstance(e, dict) and set(e) == set(want) for e in value):
+    needed = set(want) - OPTIONAL_FIELDS
+    if not isinstance(value, list) or not all(isinstance(e, dict) and needed <= set(e) <= set(want) for e in value):
         raise VoxtaiError(f"{source}: [[{key}]] entries need exactly {', '.join(want)}")
     out = []
     for e in value:
-        for k, t in want.items():
+        for k, t in ((k, t) for k, t in want.items() if k in e):
             if not (isinstance(e[k], int) and not isinstance(e[k], bool) if t == "int" else isinstance(e[k], str)):
                 raise VoxtaiError(f"{source}: [[{key}]] {e!r}: {k} must be {'an integer' if t == 'int' else 'a string'}")
         out.append(kind(**e))

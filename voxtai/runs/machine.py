@@ -10,13 +10,19 @@ operations:
      QEMU's Nehalem, SandyBridge, Haswell and EPYC-Rome).
 Under arithmetic 2 a run's bits still depend on the versions of torch (its generator's uniform
 draws), Taichi (its code generation) and numpy (the body generator), and on the CPU architecture
-(only x86-64 is tested), so a run that continues where any of these differ says so.
+(only x86-64 is tested), so a run that continues where any of these differ says so. The record
+also names voxtai's own code (its git commit), so that a run's config.toml says on which commits
+it was computed; commits keep a run's bits unless a change says otherwise, so a new one is
+recorded, not noted.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import platform
+import subprocess
+from importlib import metadata
 from pathlib import Path
 
 from voxtai.evolve.config import MachineRecord
@@ -39,6 +45,23 @@ def _cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+@functools.lru_cache(maxsize=1)
+def voxtai_code() -> str:
+    """The git commit voxtai runs from (12 hex digits, "-dirty" with uncommitted changes), or
+    "voxtai <version>" where it is not a git checkout (an installed wheel)."""
+    try:
+        described = subprocess.run(["git", "describe", "--always", "--dirty", "--abbrev=12", "--exclude", "*"],
+                                   cwd=Path(__file__).resolve().parent, capture_output=True, text=True, timeout=10)
+        if described.returncode == 0 and described.stdout.strip():
+            return described.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    try:
+        return f"voxtai {metadata.version('voxtai')}"
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
 def this_machine(from_generation: int) -> MachineRecord:
     import numpy
     import taichi
@@ -51,7 +74,8 @@ def this_machine(from_generation: int) -> MachineRecord:
     isa = " ".join(f for f in ISA_FEATURES if features.get(f))
     return MachineRecord(from_generation=from_generation, arithmetic=ARITHMETIC, cpu=_cpu_model(),
                          architecture=platform.machine(), isa=isa, python=platform.python_version(),
-                         torch=torch.__version__, taichi=".".join(map(str, taichi.__version__)), numpy=numpy.__version__)
+                         torch=torch.__version__, taichi=".".join(map(str, taichi.__version__)), numpy=numpy.__version__,
+                         code=voxtai_code())
 
 
 def same_machine(before: MachineRecord, now: MachineRecord) -> bool:
