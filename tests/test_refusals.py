@@ -138,3 +138,17 @@ def test_evaluate_refuses_walker_options_on_other_tasks(capsys):
     with pytest.raises(VoxtaiError, match="fitness"):
         RunConfig(task="Thrower-v0", fitness="code").validate()
 
+
+
+@pytest.mark.parametrize("listing, message", [
+    ('runs = ["../nowhere"]\n', "../nowhere: no run directory there"),
+    ('runs = "../run"\n', "runs must be a list of run directories"),
+    ("runs = [\n", "not valid TOML"),
+])
+def test_a_broken_references_file_is_one_line(finished, tmp_path, capsys, listing, message):
+    folder = tmp_path / "panel"
+    shutil.copytree(finished, folder / "run")
+    (folder / "references.toml").write_text(listing)
+    line = one_line_error(*cli(capsys, "plot", folder, "--out", tmp_path / "figures"))
+    assert message in line and "references" in line, line
+    assert not (tmp_path / "figures").exists() or not any((tmp_path / "figures").iterdir())
