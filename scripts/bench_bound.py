@@ -27,14 +27,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import time
 
 import numpy as np
 from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
-from bench_divider import REPEATS, spilled_ns, spring_loop
+from bench_divider import spilled_ns, spring_loop_ns
 from voxtai.bench import bench_bodies, run_evogym, sine_schedule, timed_rate
 from voxtai.sim.backend import use_backend
 from voxtai.sim.body import named_body
@@ -51,26 +50,14 @@ RK4_STAGES = 4
 
 
 def loop_ns(precision: str) -> dict[str, float]:
-    """Nanoseconds per edge on one thread (best of 5) of bench_divider's loops: the divider alone
-    (a square root and a division, vectorised), the kernel's spring loop on thread-local arrays
-    and on a spilled entry's global rows."""
+    """Nanoseconds per edge on one thread (best of 5) of bench_divider's loops over the biped: the
+    divider alone (a square root and a division, vectorised), the kernel's spring loop on
+    thread-local arrays and on a spilled entry's global rows."""
     use_backend("cpu", precision)
     real = np.float64 if precision == "f64" else np.float32
     mesh = build_mesh(named_body("biped"))
-    ends = mesh.edge_ends.astype(np.int32)
-    k, rest = mesh.edge_k.astype(real), mesh.edge_l0.astype(real) * real(1.02)
-    pos, out = mesh.pos.astype(real).reshape(-1), np.zeros(1, real)
-    times = {}
-    for name, variant in (("divider", 2), ("local", 0)):
-        spring_loop(variant, 10, ends, k, rest, pos, out)
-        best = math.inf
-        for _ in range(5):
-            start = time.process_time()
-            spring_loop(variant, REPEATS, ends, k, rest, pos, out)
-            best = min(best, time.process_time() - start)
-        times[name] = best / (REPEATS * mesh.n_edges) * 1e9
-    times["spilled"] = spilled_ns(mesh, real)
-    return times
+    return {"divider": spring_loop_ns(mesh, real, 2), "local": spring_loop_ns(mesh, real, 0),
+            "spilled": spilled_ns(mesh, real)}
 
 
 class TaskBatches:

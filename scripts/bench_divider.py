@@ -101,16 +101,30 @@ def spilled_rows(mesh, dtype, copies: int = SPILLED_COPIES):
     return ne, row, reals, ints
 
 
+def best_seconds(call, tries: int = 5) -> float:
+    """The shortest CPU time of `tries` calls of `call`."""
+    best = math.inf
+    for _ in range(tries):
+        start = time.process_time()
+        call()
+        best = min(best, time.process_time() - start)
+    return best
+
+
+def spring_loop_ns(mesh, dtype, variant: int) -> float:
+    """Nanoseconds per edge of spring_loop's `variant` over the mesh's edges, one thread (best of 5)."""
+    ends = mesh.edge_ends.astype(np.int32)
+    k, rest = mesh.edge_k.astype(dtype), mesh.edge_l0.astype(dtype) * dtype(1.02)
+    pos, out = mesh.pos.astype(dtype).reshape(-1), np.zeros(1, dtype)
+    spring_loop(variant, 10, ends, k, rest, pos, out)  # compiled before timing
+    return best_seconds(lambda: spring_loop(variant, REPEATS, ends, k, rest, pos, out)) / (REPEATS * mesh.n_edges) * 1e9
+
+
 def spilled_ns(mesh, dtype, repeats: int = REPEATS // 10) -> float:
     """Nanoseconds per edge of spilled_spring_loop, one thread (best of 5)."""
     ne, row, reals, ints = spilled_rows(mesh, dtype)
     spilled_spring_loop(4, ne, row, reals, ints)
-    best = math.inf
-    for _ in range(5):
-        start = time.process_time()
-        spilled_spring_loop(repeats, ne, row, reals, ints)
-        best = min(best, time.process_time() - start)
-    return best / (repeats * ne) * 1e9
+    return best_seconds(lambda: spilled_spring_loop(repeats, ne, row, reals, ints)) / (repeats * ne) * 1e9
 
 
 def main() -> None:
@@ -123,23 +137,11 @@ def main() -> None:
             log_level=ti.WARN)
     mesh = build_mesh(named_body(args.body))
     dtype = np.float64 if args.precision == "f64" else np.float32
-    ends = mesh.edge_ends.astype(np.int32)
-    k, rest = mesh.edge_k.astype(dtype), mesh.edge_l0.astype(dtype) * dtype(1.02)
-    pos = mesh.pos.astype(dtype).reshape(-1)
-    out = np.zeros(1, dtype)
     print(f"{args.body}: {mesh.n_edges} edges, {args.precision}, one thread, best of 5")
     for variant, name in enumerate(("spring force (kernel)", "without sqrt and division", "sqrt and division, contiguous")):
-        spring_loop(variant, 10, ends, k, rest, pos, out)
-        best = min(_timed(variant, ends, k, rest, pos, out) for _ in range(5))
-        print(f"  {name:28s} {best / (REPEATS * mesh.n_edges) * 1e9:6.2f} ns per edge")
+        print(f"  {name:28s} {spring_loop_ns(mesh, dtype, variant):6.2f} ns per edge")
     print(f"  {'spring force, spilled rows':28s} {spilled_ns(mesh, dtype):6.2f} ns per edge "
           f"({SPILLED_COPIES} bodies' springs in global rows, as a large world's entry)")
-
-
-def _timed(variant, ends, k, rest, pos, out) -> float:
-    start = time.process_time()
-    spring_loop(variant, REPEATS, ends, k, rest, pos, out)
-    return time.process_time() - start
 
 
 if __name__ == "__main__":
