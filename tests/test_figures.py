@@ -12,6 +12,7 @@ from voxtai.sim.body import named_body
 from voxtai.cli import app
 from voxtai.evolve.config import RunConfig, to_toml
 from voxtai.control.controllers import Architecture
+from voxtai.analysis import figures
 from voxtai.analysis.render import frame_indices, gait_strip, record_gait
 from voxtai.evolve.episodes import task_architecture
 from voxtai.sim.worlds import load_world
@@ -123,6 +124,21 @@ def test_plot_writes_every_figure_as_png_and_pdf(results, tmp_path):
     assert "co-optimisation (4.1)" in text and "transfer (4.4)" in text
     assert (tmp_path / "report.csv").read_text().startswith("section,group,metric")
     assert "modular champions fitter (mean), generation 20" in (tmp_path / "claims.md").read_text()
+
+
+def test_fig3_compares_champions_of_runs_of_different_lengths_at_the_shorter_runs_last_generation(
+        tmp_path, monkeypatch):
+    """A carried, unfinished study: the modular run logged 20 generations, the global one 6."""
+    _write_run(tmp_path / "coopt-modular", RunConfig(controller="modular", reps=6, generations=20), MODULAR)
+    _write_run(tmp_path / "coopt-global", RunConfig(controller="global", reps=6, generations=20), GLOBAL, gens=6)
+    drawn, boxed = [], []
+    monkeypatch.setattr(figures, "_save", lambda fig, out, name: drawn.append(fig) or [])
+    monkeypatch.setattr(figures, "_boxes", lambda ax, data, names: boxed.append((data, names)))
+    figures.fig3(find_runs([tmp_path])[0], tmp_path)
+    assert drawn[0].axes[1].get_title() == "champions, gen 6"
+    (data, names), = boxed
+    assert names == ["modular", "global"]
+    assert np.allclose(data[0], MODULAR * 7 / 10) and np.allclose(data[1], GLOBAL)
 
 
 def test_gait_strip_frame_count(tmp_path):

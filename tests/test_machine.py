@@ -59,6 +59,18 @@ def test_a_record_from_before_runs_kept_their_code_reads_and_a_resume_adds_one_w
     assert [(m.from_generation, m.code) for m in history.machines] == [(0, ""), (3, this_machine(3).code)]
 
 
+def test_a_machine_record_missing_a_field_is_refused_in_one_line_that_names_the_required_and_optional(
+        finished, tmp_path, capsys):
+    out = tmp_path / "run"
+    shutil.copytree(finished, out)
+    config = out / "config.toml"
+    config.write_text(re.sub(r"^torch = .*\n", "", config.read_text(), flags=re.M))
+    before = snapshot(out)
+    line = one_line_error(*cli(capsys, "coopt", "--resume", "--out", out, "--generations", "3"))
+    assert "[[machine]] entries need" in line and "torch" in line and "may have code" in line, line
+    assert snapshot(out) == before
+
+
 def test_a_run_of_another_arithmetic_is_refused_unchanged_or_continued_with_new_arithmetic(finished, tmp_path, capsys):
     out = tmp_path / "run"
     shutil.copytree(finished, out)

@@ -59,8 +59,9 @@ def fig3(runs: list[RunData], out: Path) -> list[Path]:
     fig, (ax, box) = plt.subplots(1, 2, figsize=(7.5, 4), sharey=True, gridspec_kw={"width_ratios": [4, 1]})
     _curves(ax, curves, "Co-optimisation: best fitness (mean, 95 % bootstrap CI)")
     present = [c for c in CONTROLLERS if c in curves]
-    _boxes(box, [curves[c][:, -1] for c in present], present)
-    box.set_title(f"champions, gen {next(iter(curves.values())).shape[1] - 1}", fontsize=8)
+    last = min(curves[c].shape[1] for c in present) - 1  # a carried study's runs may differ in length
+    _boxes(box, [curves[c][:, last] for c in present], present)
+    box.set_title(f"champions, gen {last}", fontsize=8)
     box.tick_params(labelsize=7)
     return _save(fig, out, "fig3_coopt")
 

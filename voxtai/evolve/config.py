@@ -231,7 +231,9 @@ def _tables(data: dict[str, Any], key: str, kind: type, source: str) -> list:
     want = {f.name: f.type for f in fields(kind)}
     needed = set(want) - OPTIONAL_FIELDS
     if not isinstance(value, list) or not all(isinstance(e, dict) and needed <= set(e) <= set(want) for e in value):
-        raise VoxtaiError(f"{source}: [[{key}]] entries need exactly {', '.join(want)}")
+        optional = [k for k in want if k in OPTIONAL_FIELDS]
+        raise VoxtaiError(f"{source}: [[{key}]] entries need {', '.join(k for k in want if k not in optional)}"
+                          + (f" and may have {', '.join(optional)}" if optional else "") + ", nothing else")
     out = []
     for e in value:
         for k, t in ((k, t) for k, t in want.items() if k in e):
