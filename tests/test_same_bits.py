@@ -19,7 +19,11 @@ import numpy as np
 import pytest
 
 CHILD = Path(__file__).parent / "same_bits_child.py"
-MODELS = ("Nehalem", "SandyBridge", "Haswell", "EPYC-Rome")
+# Each model with the OpenBLAS kernel set (numpy's BLAS) that the real CPU would get: an emulated
+# process reads the host's /proc/cpuinfo, and on a host with AVX-512 OpenBLAS picked its Haswell
+# kernels under -cpu Nehalem, whose AVX2 instructions QEMU then refused (SIGILL).
+OPENBLAS_CORE = {"Nehalem": "NEHALEM", "SandyBridge": "SANDYBRIDGE", "Haswell": "HASWELL", "EPYC-Rome": "ZEN"}
+MODELS = tuple(OPENBLAS_CORE)
 WITHOUT_FMA = ("Nehalem", "SandyBridge")
 QEMU = shutil.which("qemu-x86_64")
 
@@ -36,6 +40,7 @@ def _values(tmp: Path, model: str | None) -> dict:
     command = [sys.executable, str(CHILD), str(out)]
     if model:
         command = [QEMU, "-cpu", model] + command
+        env["OPENBLAS_CORETYPE"] = OPENBLAS_CORE[model]
     done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=1500)
     assert done.returncode == 0, f"{model or 'native'}: {done.stderr[-3000:]}"
     with np.load(out) as data:
