@@ -5,7 +5,8 @@ CPU models (one process each), it writes every number a run's bits depend on to 
 
 fmath's functions on arguments over the ranges the kernels use (and the C library's tanh beside
 them), the mutation noise, the forward pass on random inputs, a batched evaluation of both
-controllers on Walker-v0 and of a task with world inputs, and the logs of a 2 x 3 co-optimisation
+controllers on Walker-v0, queries of a terrain task and of a world with another body (their
+actions, rewards and points), and the logs of a 2 x 3 co-optimisation
 run with short episodes."""
 
 import ctypes
@@ -18,6 +19,7 @@ import torch
 
 ARGUMENTS = 200_000
 STEPS = 40
+TASKS = ("UpStepper-v0", "Carrier-v0")  # a terrain world; a world with another body (the scene kernel)
 
 
 def fmath_values() -> dict:
@@ -61,12 +63,14 @@ def evaluations() -> dict:
         values[f"policy_{kind}"] = Policy.of(arch, genomes)(rows).numpy()
         x = es.initial_genomes(kind, 4, seed=5)
         values[f"evaluate_{kind}"] = es.evaluate(x, ["biped", "worm"], kind, steps=STEPS)
-    values["task_actions"] = task_queries()
+    for task in TASKS:
+        values.update(task_queries(task))
     return values
 
 
-def task_queries() -> np.ndarray:
-    """The modular controller's actions over a few queries of a task with terrain sight."""
+def task_queries(task: str) -> dict:
+    """The modular controller's actions over a few queries of `task` (world inputs: terrain sight,
+    a package's position), the reward of every step and where every point ends."""
     from voxtai.control.bridge import Bridge
     from voxtai.evolve.episodes import task_architecture
     from voxtai.control.controllers import init_genomes
@@ -74,17 +78,18 @@ def task_queries() -> np.ndarray:
     from voxtai.sim.simulator import BatchSim
     from voxtai.sim.tasks import TaskRun
 
-    sim = BatchSim([named_body("biped"), named_body("worm")], task="UpStepper-v0")
-    run = TaskRun(sim, "UpStepper-v0")
-    arch = task_architecture("modular", "UpStepper-v0")
+    sim = BatchSim([named_body("biped"), named_body("worm")], task=task)
+    run = TaskRun(sim, task)
+    arch = task_architecture("modular", task)
     bridge = Bridge(sim, arch, init_genomes(arch, 2, torch.Generator().manual_seed(13)), world=run.world_inputs)
-    seen = []
+    seen, rewards = [], []
     for _ in range(5):
         act, _ = bridge()
         seen.append(act.numpy().copy())
         for _ in range(4):
-            run.step(act)
-    return np.stack(seen)
+            rewards.append(run.step(act)[0].numpy().copy())
+    return {f"{task}_actions": np.stack(seen), f"{task}_rewards": np.stack(rewards),
+            f"{task}_points": sim.pos.double().numpy().copy()}  # the robots and the world's bodies
 
 
 def run_logs() -> dict:

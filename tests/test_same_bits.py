@@ -1,11 +1,11 @@
 """The same bits on every x86-64 CPU type: tests/same_bits_child.py (fmath, mutation noise, the
-forward pass, batched evaluations of both controllers, a task with world inputs, a short
-co-optimisation run's logs) natively and under QEMU's user-mode emulation of four CPU models,
+forward pass, batched evaluations of both controllers, a terrain task and a world with another
+body (Carrier-v0, the scene kernel) with world inputs, a short co-optimisation run's logs) natively and under QEMU's user-mode emulation of four CPU models,
 whose CPUID the libraries see (Nehalem: SSE4.2, no AVX, no FMA; SandyBridge: AVX, no FMA;
 Haswell: AVX2 and FMA, Intel; EPYC-Rome: AVX2 and FMA, AMD), byte for byte. On the two models
 without FMA the C library's plain float64 build runs, which fmath's tanh must equal exactly.
 
-About 3 minutes on 2 cores (each emulated process compiles its kernels; QEMU runs 10-15x slower);
+About 4 minutes on 2 cores (each emulated process compiles its kernels; QEMU runs 10-15x slower);
 skipped, with the reason, where qemu-user is not installed (Debian: apt-get install qemu-user)."""
 
 import os
@@ -52,6 +52,7 @@ def test_every_cpu_model_computes_the_same_bytes(tmp_path):
         results = dict(zip(("native",) + MODELS, pool.map(lambda m: _values(tmp_path, m), (None,) + MODELS)))
     native = results["native"]
     assert native["fitness.csv"].size > 100 and np.isfinite(native["evaluate_modular"]).all()
+    assert np.abs(native["Carrier-v0_points"]).max() > 0 and np.abs(native["Carrier-v0_rewards"]).max() > 0
     for model in MODELS:
         ours = results[model]
         differing = [k for k in native if k != "libm_tanh" and native[k].tobytes() != ours[k].tobytes()]
