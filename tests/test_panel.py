@@ -78,7 +78,6 @@ def test_a_two_task_study_answers_per_task_and_across_and_replots_the_same(tmp_p
     assert result.exit_code == 0, result.output
     assert (published / "references.toml").read_text().endswith(
         'runs = ["../../repro/coopt-modular", "../../repro/coopt-global"]\n')
-    assert (published / "panel.md").read_bytes() == (out / "panel.md").read_bytes()
     assert (published / "Climber-v0" / "report.md").exists() and (published / "figures" / "panel_effects.png").exists()
     assert (published / "Jumper-v0" / "figures" / "fig3_coopt.png").exists()
     replot = tmp_path / "replot"
@@ -87,6 +86,9 @@ def test_a_two_task_study_answers_per_task_and_across_and_replots_the_same(tmp_p
     assert "6 run(s)" in result.output and not (replot / "Walker-v0").exists()  # the reference in the panel only
     with_walker = (replot / "panel.md").read_text()
     assert with_walker.count("| Walker-v0 |") == with_walker.count("| Climber-v0 |") == 3
+    # the copy's own panel is made again with its reference, so that it reads as its replot does
+    for name in ("panel.md", "panel.csv"):
+        assert (published / name).read_bytes() == (replot / name).read_bytes(), name
     direct = tmp_path / "direct"
     result = CliRunner().invoke(app, ["plot", str(out), *references, "--out", str(direct)])
     assert result.exit_code == 0, result.output

@@ -246,6 +246,33 @@ def test_the_committed_reproduction_study_replots_from_its_files_alone(tmp_path)
     assert not list(REPRO.rglob("checkpoint*")) and not list(REPRO.rglob("genealogy.csv"))
 
 
+TASKS = REPRO.parent / "tasks"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (TASKS / "panel.md").exists(), reason="results/tasks is committed once the study finishes")
+def test_the_committed_task_panel_replots_from_its_files_alone(tmp_path):
+    """The panel's table, each task's report and claims, byte for byte, and every committed figure;
+    the panel is the one the issue asked for: 7 tasks or more besides Walker-v0 (read from
+    results/repro), 20 repetitions x 100 generations or more per controller and task."""
+    result = CliRunner().invoke(app, ["plot", str(TASKS), "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    tasks = sorted(p.parent.name for p in TASKS.glob("*/report.csv"))
+    assert len(tasks) >= 7 and "Walker-v0" not in tasks
+    for name in ["panel.md", "panel.csv"] + [f"{t}/{n}" for t in tasks for n in ("report.csv", "claims.csv")]:
+        assert (tmp_path / name).read_bytes() == (TASKS / name).read_bytes(), name
+    assert "| Walker-v0 | champions, generation " in (TASKS / "panel.md").read_text()  # read from results/repro
+    committed = {p.relative_to(TASKS).as_posix().replace("figures/", "") for p in TASKS.rglob("figures/*.png")}
+    assert "panel_effects.png" in committed and all(f"{t}/fig3_coopt.png" in committed for t in tasks)
+    assert committed <= {p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*.png")}
+    for task in tasks:
+        for controller in ("modular", "global"):
+            lines = (TASKS / task / f"coopt-{controller}" / "fitness.csv").read_text().splitlines()
+            assert {line.split(",")[0] for line in lines[1:]} == {str(r) for r in range(20)}
+            assert len(lines) - 1 >= 20 * 101, (task, controller)
+    assert not list(TASKS.rglob("checkpoint*")) and not list(TASKS.rglob("genealogy.csv"))
+
+
 def test_the_time_left_of_a_transfer_is_not_fooled_by_slices_kept_from_an_earlier_table(monkeypatch):
     from voxtai import study
 

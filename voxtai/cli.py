@@ -728,10 +728,13 @@ def publish(
     """A finished study's data-only copy (logs, genealogy.csv.xz, champions, figures, report) that
     voxtai plot reads back; no checkpoints."""
     from voxtai.publish import publish as publish_study, size_mb
+    from voxtai.study import replot_published_panel
 
     if generation and not unfinished:
         raise VoxtaiError("--generation goes with --unfinished (a finished study keeps its last generation)")
     written = publish_study(study_dir, out, unfinished, tuple(generation or ()), tuple(reference or ()))
+    if reference and not unfinished:  # the panel's table and summary figure with the references' rows
+        written = sorted(set(written) | set(replot_published_panel(out)))
     console.print(f"{out}/: {len(written)} files, {size_mb(written):.1f} MB")
 
 

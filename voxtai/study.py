@@ -311,11 +311,7 @@ def plot_results(paths: list[Path], figure_dir: Path, report_dir: Path) -> dict:
     """The figures and the statistics report from whichever runs and transfer tables `paths` hold;
     runs of several tasks (a task panel) each task's in `<task>/`, then the panel's summary, which
     also reads the runs a folder's references.toml names (publish --reference)."""
-    from voxtai.analysis.results import find_runs, referenced_runs
-
-    runs, tables = find_runs(paths)
-    references = referenced_runs(paths, runs)  # in the panel only: their own figures are where they lie
-    tasks = sorted({r.config.task for r in runs + references}, key=TASK_NAMES.index)
+    runs, tables, references, tasks = _runs_with_references(paths)
     if len(tasks) <= 1:
         return _plot_group(runs + references, tables, figure_dir, report_dir)
     figures = []
@@ -326,6 +322,28 @@ def plot_results(paths: list[Path], figure_dir: Path, report_dir: Path) -> dict:
                                figure_dir / task, report_dir / task)["figures"]
     made = plot_panel(runs + references, tasks, figure_dir, report_dir)
     return {**made, "runs": runs + references, "tables": tables, "figures": figures + made["figures"]}
+
+
+def _runs_with_references(paths: list[Path]) -> tuple[list, list[Path], list, list[str]]:
+    """The runs and transfer tables under `paths`, the runs their references.toml names (in the
+    panel only: their own figures are where they lie), and every task among them, EvoGym's order."""
+    from voxtai.analysis.results import find_runs, referenced_runs
+
+    runs, tables = find_runs(paths)
+    references = referenced_runs(paths, runs)
+    return runs, tables, references, sorted({r.config.task for r in runs + references}, key=TASK_NAMES.index)
+
+
+def replot_published_panel(published: Path) -> list[Path]:
+    """A published task panel's table and summary figure made again with the runs its
+    references.toml names (publish --reference), so that the copy's panel.md and panel.csv are
+    what `voxtai plot` of the copy makes, the referenced Walker-v0 rows included; [] where the
+    copy holds one task only (no panel)."""
+    runs, _, references, tasks = _runs_with_references([published])
+    if len(tasks) <= 1:
+        return []
+    made = plot_panel(runs + references, tasks, published / "figures", published)
+    return [made["report"], made["report_csv"], *made["figures"]]
 
 
 def plot_panel(runs, tasks: list[str], figure_dir: Path, report_dir: Path) -> dict:
