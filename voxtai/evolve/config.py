@@ -231,8 +231,8 @@ def _tables(data: dict[str, Any], key: str, kind: type, source: str) -> list:
     want = {f.name: f.type for f in fields(kind)}
     needed = set(want) - OPTIONAL_FIELDS
     if not isinstance(value, list) or not all(isinstance(e, dict) and needed <= set(e) <= set(want) for e in value):
-        optional = [k for k in want if k in OPTIONAL_FIELDS]
-        raise VoxtaiError(f"{source}: [[{key}]] entries need {', '.join(k for k in want if k not in optional)}"
+        optional = [k for k in want if k not in needed]
+        raise VoxtaiError(f"{source}: [[{key}]] entries need {', '.join(k for k in want if k in needed)}"
                           + (f" and may have {', '.join(optional)}" if optional else "") + ", nothing else")
     out = []
     for e in value:
