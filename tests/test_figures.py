@@ -111,6 +111,11 @@ def test_body_shares_walk_the_champion_lineage(results):
     assert lineage.tolist() == [1.0]
     # Successful children: 1 (body), 3 (body), 4 (controller) -> 2/3.
     assert population.tolist() == [pytest.approx(2 / 3)]
+    # To generation 2 (a longer run read at a shorter one's length): champion 1, born in generation
+    # 1 (body, success); successful children 1 only.
+    assert [s.tolist() for s in body_shares(runs[0], last=2)] == [[1.0], [1.0]]
+    lineage, population = body_shares(runs[0], last=0)  # the random founder: no mutation yet
+    assert np.isnan(lineage).all() and np.isnan(population).all()
 
 
 def test_plot_writes_every_figure_as_png_and_pdf(results, tmp_path):

@@ -28,6 +28,8 @@ def test_gain_generation_and_verdicts():
     assert gain_generation(curves).tolist() == [2.0, 3.0]
     better = PanelRow("T", "champions", np.arange(20) + 30.0, np.arange(20.0))
     assert better.verdict == "modular better" and better.effect == 1.0
+    better.holm_p = 0.06  # the same p, undone by the correction across tasks
+    assert better.verdict == "modular better (not after Holm)"
     faster = PanelRow("T", "gain", np.arange(20.0), np.arange(20) + 30.0, lower_is_better=True)
     assert faster.verdict == "modular better"
     same = PanelRow("T", "champions", np.full(20, 2.0), np.full(20, 2.0))

@@ -357,7 +357,7 @@ def plot_panel(runs, tasks: list[str], figure_dir: Path, report_dir: Path) -> di
     others = [e for t, e in ends.items() if t != "Walker-v0"]
     last = {"Walker-v0": min(ends["Walker-v0"], max(others))} if "Walker-v0" in ends and others else {}
     rows = panel(runs, tasks, last)
-    md, csv_path = write_panel(rows, body_share_rows(runs, tasks), report_dir)
+    md, csv_path = write_panel(rows, body_share_rows(runs, tasks, last), report_dir)
     return {"figures": effects_figure(rows, figure_dir), "report": md, "report_csv": csv_path, "panel": rows}
 
 

@@ -8,8 +8,8 @@ fitness, which tasks' summed rewards need not be). Each row: n, means, the two-s
 rank-sum p, the effect size A = P(a modular run beats a global one) + P(tie) / 2 (Vargha and
 Delaney's A: 0.5 no effect, scale-free, so tasks compare) with a 95 % bootstrap interval, and a
 verdict that says "not shown" when p >= 0.05 and "comparable" only when an equivalence test says
-so. Many tasks are many tests: the champions' p are Holm-corrected across the panel, and the
-panel's answer reads the corrected ones.
+so. Many tasks are many tests: the champions' p are Holm-corrected across the panel, a verdict
+that the correction undoes says so, and the panel's answer reads the corrected ones.
 """
 
 from __future__ import annotations
@@ -96,7 +96,8 @@ class PanelRow:
         if np.all(self.modular == self.modular[0]) and np.array_equal(np.unique(self.glob), self.modular[:1]):
             return "unfit: every run of both controllers the same"
         if p < ALPHA:
-            return "modular better" if self.effect > 0.5 else "global better"
+            better = "modular better" if self.effect > 0.5 else "global better"
+            return better + " (not after Holm)" if self.holm_p >= ALPHA else better
         margin = EQUIVALENCE * abs(float(np.mean(np.concatenate([self.modular, self.glob]))))
         if tost_p(self.modular, self.glob, margin) < ALPHA:
             return "comparable (equivalent within 10 %)"
@@ -145,14 +146,15 @@ def _cells(row: PanelRow) -> list[str]:
             f"{row.effect:.2f}", f"[{lo:.2f}, {hi:.2f}]", row.verdict]
 
 
-def body_share_rows(runs: list[RunData], tasks: list[str]) -> list[list[str]]:
-    """Fig. 10's numbers per task: the BODY share of successful mutations (lineages, populations)."""
+def body_share_rows(runs: list[RunData], tasks: list[str], last: dict[str, int] | None = None) -> list[list[str]]:
+    """Fig. 10's numbers per task: the BODY share of successful mutations (lineages, populations),
+    to generation `last[task]` where given."""
     out = []
     for task in tasks:
         shares = {c: ([], []) for c in ("modular", "global")}
         for run in runs:
             if run.config.task == task and run.group == "coopt" and run.genealogy is not None:
-                lineage, population = body_shares(run)
+                lineage, population = body_shares(run, (last or {}).get(task))
                 shares[run.config.controller][0].extend(lineage[np.isfinite(lineage)])
                 shares[run.config.controller][1].extend(population[np.isfinite(population)])
         if all(shares[c][1] for c in shares):

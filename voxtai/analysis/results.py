@@ -20,6 +20,7 @@ class Genealogy:
     """The columns of genealogy.csv that the analyses read, one array each (row order kept)."""
 
     rep: np.ndarray  # int64
+    gen: np.ndarray  # int64, the generation an individual was born in
     id: np.ndarray  # int64
     parent: np.ndarray  # int64, -1 for a random individual
     mutation: np.ndarray  # str: random | body | controller
@@ -30,7 +31,7 @@ class Genealogy:
         return len(self.id)
 
 
-GENEALOGY_COLUMNS = {"rep": int, "id": int, "parent": int, "mutation": str, "fitness": float,
+GENEALOGY_COLUMNS = {"rep": int, "gen": int, "id": int, "parent": int, "mutation": str, "fitness": float,
                      "parent_fitness": float}
 FITNESS_COLUMNS = ("rep", "gen", "best")
 

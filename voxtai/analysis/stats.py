@@ -87,13 +87,15 @@ def plateau_share(curves: np.ndarray) -> float:
     return float(np.mean(curves[:, -1] - curves[:, -1 - window] <= PLATEAU_GAIN))
 
 
-def body_shares(run: RunData) -> tuple[np.ndarray, np.ndarray]:
+def body_shares(run: RunData, last: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Per repetition, the share of BODY among successful mutations (child > parent, strictly):
-    (a) along the champion's lineage back to its random founder, (b) over the whole run."""
+    (a) along the champion's lineage back to its random founder, (b) over the whole run; both up to
+    generation `last` where given (a longer run read at a shorter one's length)."""
     g = run.genealogy
+    born = g.gen <= last if last is not None else np.ones(len(g), bool)
     lineage, population = [], []
     for rep in np.unique(g.rep):
-        at = np.flatnonzero(g.rep == rep)
+        at = np.flatnonzero((g.rep == rep) & born)
         ids, parents, kinds = g.id[at], g.parent[at], g.mutation[at]
         wins = np.isin(kinds, ("body", "controller")) & (g.fitness[at] > g.parent_fitness[at])
         population.append(np.mean(kinds[wins] == "body") if wins.any() else np.nan)
