@@ -1,8 +1,9 @@
 """The same bits on every x86-64 CPU type: tests/same_bits_child.py (fmath, mutation noise, the
 forward pass, batched evaluations of both controllers, a terrain task and a world with another
 body (Carrier-v0, the scene kernel) with world inputs, a short co-optimisation run's logs)
-natively and under QEMU's user-mode emulation of four CPU models, whose CPUID the libraries see (Nehalem: SSE4.2, no AVX, no FMA; SandyBridge: AVX, no FMA;
-Haswell: AVX2 and FMA, Intel; EPYC-Rome: AVX2 and FMA, AMD), byte for byte. On the two models
+natively and under QEMU's user-mode emulation of four CPU models, whose CPUID the libraries see
+(Nehalem: SSE4.2, no AVX, no FMA; SandyBridge: AVX, no FMA; Haswell: AVX2 and FMA, Intel;
+EPYC-Rome: AVX2 and FMA, AMD), byte for byte. On the two models
 without FMA the C library's plain float64 build runs, which fmath's tanh must equal exactly.
 
 About 4 minutes on 2 cores (each emulated process compiles its kernels; QEMU runs 10-15x slower);
