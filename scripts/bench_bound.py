@@ -15,11 +15,11 @@ ratios are medians of the rounds' ratios. The next column is the kernel's time p
 per core, next to the time per robot-step per core that 40x EvoGym allows. The last is the
 divider's floor: the time per robot-step per core that the square root and the division of every
 live spring in every RK4 stage (EvoGym's arithmetic, which no bit-identical kernel can skip) take
-alone at the machine's vectorised rate (bench_divider.py's contiguous loop, timed here), for the
-batch's mean count of live springs. "spring loop us" is the same count at the rate of the kernel's
-own spring loop, timed here on its path for that world (thread-local arrays, or a spilled entry's
-global rows, where Taichi's code for it stays scalar): what the spring forces alone cost a
-robot-step of this kernel, however fast everything else were. Without --vs-evogym only voxtai's
+alone at the machine's packed rate (bench_divider.py's contiguous loop, SPRING_LANES to a vector,
+timed here), for the batch's mean count of live springs. "spring loop us" is the same count at the
+rate of the kernel's own spring loop, timed here on its path for that world (thread-local arrays,
+or a spilled entry's global rows): what the spring forces alone cost a robot-step of this kernel,
+however fast everything else were. Without --vs-evogym only voxtai's
 rates are printed.
 """
 
@@ -51,7 +51,7 @@ RK4_STAGES = 4
 
 def loop_ns(precision: str) -> dict[str, float]:
     """Nanoseconds per edge on one thread (best of 5) of bench_divider's loops over the biped: the
-    divider alone (a square root and a division, vectorised), the kernel's spring loop on
+    divider alone (a square root and a division, packed), the kernel's spring loop on
     thread-local arrays and on a spilled entry's global rows."""
     use_backend("cpu", precision)
     real = np.float64 if precision == "f64" else np.float32
@@ -140,7 +140,7 @@ def main() -> None:
                                      per_edge_us * ns["divider"], springs_us))
             del batches
     Console().print(table)
-    print(f"ns per edge, one thread, {args.precision}: divider (square root and division, vectorised) "
+    print(f"ns per edge, one thread, {args.precision}: divider (square root and division, packed) "
           f"{ns['divider']:.2f}; the kernel's spring loop on thread-local arrays {ns['local']:.2f}, on a "
           f"spilled entry's global rows {ns['spilled']:.2f}")
 

@@ -3,14 +3,15 @@
     python scripts/bench_divider.py [--body biped] [--precision f64]
 
 Every spring of every RK4 stage needs one square root and one division (EvoGym's arithmetic,
-which bit-identity requires). Three loops over one body's edges, in nanoseconds per edge: the
-spring force as kernels.stage_forces computes it (edge ends gathered from the flat point array);
-the same loop with the square root and division replaced by multiplications (the gathers and the
-rest); a square root and a division per edge on contiguous values (the divider alone, vectorised
-by LLVM). When all three are about equal, neither removing the divisions nor removing the gathers
-would make the loop faster. A fourth: the kernel's spring loop as a large world's entry runs it
-(kernels.spring_groups on rows of a flat global array, ten bodies' springs), whose code Taichi
-leaves scalar: LLVM cannot tell its writes from the rows it reads.
+which bit-identity requires). Loops over one body's edges, in nanoseconds per edge: the spring
+force as the kernel computes it on the CPU (kernels.spring_groups, SPRING_LANES edges to a
+vector: their ends gathered from the flat point array, their square roots and divisions packed);
+the same edge by edge (scalar: bound by the divider, as the kernel was before the groups); the
+edge-by-edge loop with the square root and division replaced by multiplications (the gathers and
+the rest); a square root and a division per edge on contiguous values, SPRING_LANES to a vector
+(the divider alone, at the machine's packed rate). When the kernel's loop and the one without the
+divider are about equal, the gathers bound it. The last: the kernel's spring loop as a spilled
+entry runs it (spring_groups on rows of a flat global array, ten bodies' springs).
 """
 
 import argparse
@@ -21,7 +22,7 @@ import numpy as np
 import taichi as ti
 
 from voxtai.sim.body import named_body
-from voxtai.sim.kernels import FlatView, spring_groups
+from voxtai.sim.kernels import SPRING_LANES, FlatView, spring_groups, spring_width
 from voxtai.sim.mesh import build_mesh
 
 arr = ti.types.ndarray()
@@ -30,6 +31,7 @@ REPEATS = 100_000
 
 @ti.kernel
 def spring_loop(variant: ti.template(), reps: ti.i32, ends: arr, k: arr, rest: arr, pos: arr, out: arr):
+    """VARIANTS[variant] over the edges, `reps` times, on thread-local arrays."""
     ti.loop_config(serialize=True)
     for _ in range(1):
         ne = ends.shape[0]
@@ -38,29 +40,52 @@ def spring_loop(variant: ti.template(), reps: ti.i32, ends: arr, k: arr, rest: a
         P = ti.Vector.zero(float, 128)
         UX = ti.Vector.zero(float, 256)
         UY = ti.Vector.zero(float, 256)
+        EA = ti.Vector.zero(ti.i32, 256)
+        EB = ti.Vector.zero(ti.i32, 256)
+        EK = ti.Vector.zero(float, 256)
+        R = ti.Vector.zero(float, 256)
+        G = ti.Vector.zero(float, 256)
         for j in range(pos.shape[0]):
             P[j] = pos[j]
         for e in range(ne):
+            EA[e], EB[e], EK[e], R[e], G[e] = ends[e, 0], ends[e, 1], k[e], rest[e], rest[e]
             UX[e] = P[2 * ends[e, 0]] - P[2 * ends[e, 1]]
             UY[e] = P[2 * ends[e, 0] + 1] - P[2 * ends[e, 1] + 1]
         for r in range(reps):
-            for e in range(ne):
-                if ti.static(variant == 2):  # the divider's work alone
-                    SX[e] = ti.sqrt(UX[e] * UX[e] + UY[e] * UY[e]) / rest[e]
-                else:
-                    ia, ib = ends[e, 0], ends[e, 1]
+            if ti.static(variant == 0):  # the kernel's loop: groups, then the last few edges one by one
+                e_from = spring_groups(P, SX, SY, ne, EA, EB, EK, R, G, False, ti.static(spring_width()))
+                for e in range(e_from, ne):
+                    u = ti.Vector([P[2 * EA[e]] - P[2 * EB[e]], P[2 * EA[e] + 1] - P[2 * EB[e] + 1]])
+                    d = ti.sqrt(u[0] * u[0] + u[1] * u[1])
+                    s = (d - R[e]) * EK[e] / d
+                    SX[e], SY[e] = s * u[0], s * u[1]
+            elif ti.static(variant == 2):  # the divider's work alone, a vector of SPRING_LANES at a time
+                for g in range(ne // SPRING_LANES):
+                    x = ti.Vector([UX[g * SPRING_LANES + j] for j in ti.static(range(SPRING_LANES))])
+                    y = ti.Vector([UY[g * SPRING_LANES + j] for j in ti.static(range(SPRING_LANES))])
+                    q = ti.Vector([R[g * SPRING_LANES + j] for j in ti.static(range(SPRING_LANES))])
+                    v = ti.sqrt(x * x + y * y) / q
+                    for j in ti.static(range(SPRING_LANES)):
+                        SX[g * SPRING_LANES + j] = v[j]
+            else:
+                for e in range(ne):
+                    ia, ib = EA[e], EB[e]
                     ux, uy = P[2 * ia] - P[2 * ib], P[2 * ia + 1] - P[2 * ib + 1]
                     d = ux * ux + uy * uy
-                    s = (d - rest[e]) * k[e] * d
-                    if ti.static(variant == 0):  # the kernel's spring force
+                    s = (d - R[e]) * EK[e] * d
+                    if ti.static(variant == 3):  # the spring force edge by edge
                         d = ti.sqrt(d)
-                        s = (d - rest[e]) * k[e] / d
+                        s = (d - R[e]) * EK[e] / d
                     SX[e], SY[e] = s * ux, s * uy
             P[0] += SX[r % ne] * 1e-30  # keeps every repetition live
         total = 0.0
         for e in range(ne):
             total += SX[e] + SY[e]
         out[0] = total
+
+
+VARIANTS = ("spring force (kernel, groups)", "without sqrt and division", "sqrt and division, packed",
+            "spring force, edge by edge")
 
 
 SPILLED_COPIES = 10  # bodies side by side in the spilled loop's rows: as many springs as a large world's
@@ -75,7 +100,8 @@ def spilled_spring_loop(reps: ti.i32, ne: ti.i32, row: ti.i32, reals: arr, ints:
     for _ in range(1):
         for r in range(reps):
             rows = ti.static(spilled_views(reals, ints, row))
-            spring_groups(rows[0], rows[1], rows[2], ne, rows[3], rows[4], rows[5], rows[6], rows[7], r % 4 == 0)
+            spring_groups(rows[0], rows[1], rows[2], ne, rows[3], rows[4], rows[5], rows[6], rows[7], r % 4 == 0,
+                          ti.static(spring_width()))
             reals[0] += reals[row + r % ne] * 1e-30  # keeps every repetition live
 
 
@@ -134,13 +160,13 @@ def main() -> None:
     args = parser.parse_args()
     real = ti.f64 if args.precision == "f64" else ti.f32
     ti.init(arch=ti.cpu, default_fp=real, cpu_max_num_threads=1, offline_cache=False, fast_math=False,
-            log_level=ti.WARN)
+            real_matrix_scalarize=False, log_level=ti.WARN)  # as voxtai.sim.backend sets them for the CPU
     mesh = build_mesh(named_body(args.body))
     dtype = np.float64 if args.precision == "f64" else np.float32
     print(f"{args.body}: {mesh.n_edges} edges, {args.precision}, one thread, best of 5")
-    for variant, name in enumerate(("spring force (kernel)", "without sqrt and division", "sqrt and division, contiguous")):
-        print(f"  {name:28s} {spring_loop_ns(mesh, dtype, variant):6.2f} ns per edge")
-    print(f"  {'spring force, spilled rows':28s} {spilled_ns(mesh, dtype):6.2f} ns per edge "
+    for variant, name in enumerate(VARIANTS):
+        print(f"  {name:30s} {spring_loop_ns(mesh, dtype, variant):6.2f} ns per edge")
+    print(f"  {'spring force, spilled rows':30s} {spilled_ns(mesh, dtype):6.2f} ns per edge "
           f"({SPILLED_COPIES} bodies' springs in global rows, as a large world's entry)")
 
 

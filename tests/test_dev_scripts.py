@@ -28,11 +28,12 @@ def test_ab_kernel_of_the_installed_kernel_against_itself_is_bit_identical():
     assert 0.2 < median < 5
 
 
-def test_bench_divider_times_four_loops():
+def test_bench_divider_times_five_loops():
     out = run_script("scripts/bench_divider.py", "--body", "worm")
     times = [float(t) for t in re.findall(r"([0-9.]+) ns per edge", out)]
-    assert len(times) == 4 and all(t > 0 for t in times)
-    assert times[3] > times[0]  # the spring loop on global rows runs scalar, on thread-local arrays vectorised
+    assert len(times) == 5 and all(t > 0 for t in times)
+    kernel, _, divider, edge_by_edge, _ = times
+    assert divider < kernel < edge_by_edge  # the groups pack the divider's work, which bounds the scalar loop
     assert "worm: 47 edges" in out
 
 
@@ -46,10 +47,10 @@ def test_bench_bound_times_the_bench_and_the_held_kernel():
     assert all(r > 0 for r in rates)  # bench, no task layer, held (robot-steps/s), us per robot-step, floors
     kernel_us, floor_us, springs_us = rates[3:]
     assert floor_us < springs_us < kernel_us  # the divider's work is part of the spring loop's, which is the kernel's
-    loops = re.search(r"divider \(square root and division, vectorised\) ([0-9.]+); the kernel's spring loop on "
+    loops = re.search(r"divider \(square root and division, packed\) ([0-9.]+); the kernel's spring loop on "
                       r"thread-local arrays ([0-9.]+), on a spilled entry's global rows ([0-9.]+)", out)
     divider, local, spilled = map(float, loops.groups())
-    assert 0.1 < divider < local < spilled < 50
+    assert 0.02 < divider < local < spilled < 50
 
 
 @pytest.mark.slow

@@ -111,6 +111,10 @@ def use_backend(arch: str = "cpu", precision: str = "f64") -> Backend:
             log_level=ti.WARN,
             fast_math=False,  # fidelity: no reassociation, no approximate division or sqrt
             advanced_optimization=compile_mode() == "optimized",
+            # On the CPU, vectors stay LLVM vectors, so that kernels.spring_groups' square roots and
+            # divisions are packed: LLVM's own vectoriser sizes its vectors for the CPU it
+            # recognises, and LLVM 15 recognises no CPU newer than itself (SSE2 then).
+            real_matrix_scalarize=arch != "cpu",
         )
     if ti.lang.impl.current_cfg().arch != TAICHI_ARCHES[arch]():  # Taichi falls back to the CPU silently
         raise VoxtaiError(f"Taichi could not start on {arch} on this machine")

@@ -10,10 +10,11 @@ scratch rows instead (`spilled`, EntryView), with the same arithmetic. Arithmeti
 order (springs in edge order, constraints Jacobi then Gauss-Seidel, contacts in voxel-index
 order), so a robot's trajectory does not depend on what else is in the batch.
 
-Speed on CPU comes from LLVM vectorising the per-edge and per-point loops within one robot: point
-arrays are flat (x0, y0, x1, y1, ...), the topology is copied to local arrays once per call, and
-every loop that computes per-edge values (spring forces, limit corrections) is separate from the
-scatter that adds them to points, which keeps EvoGym's summation order.
+Speed on CPU comes from vector instructions within one robot: point arrays are flat (x0, y0, x1,
+y1, ...), the topology is copied to local arrays once per call, every loop that computes per-edge
+values (spring forces, limit corrections) is separate from the scatter that adds them to points,
+which keeps EvoGym's summation order, and the spring forces are computed a vector of edges at a
+time (spring_groups), their square roots and divisions packed.
 
 Global arrays are torch tensors passed as ndarrays, a few tables rather than one array per
 quantity because each argument costs Python time on every launch (B robots, padded; the counts
@@ -92,6 +93,13 @@ COM_X, COM_X0, LAST_REWARD, REWARD_SUM = range(4)
 @ti.func
 def cross(u, v):
     return u[0] * v[1] - u[1] * v[0]
+
+
+@ti.func
+def negated(u):
+    """-u, component by component: Taichi's LLVM code generator emits an integer negation for a
+    whole float vector when it keeps vectors unscalarised (backend.use_backend)."""
+    return ti.Vector([-u[0], -u[1]])
 
 
 @ti.func
@@ -282,16 +290,16 @@ def penetrate(C: tmpl, times, mc: tmpl, mu: tmpl, mids: tmpl, mflags: tmpl, fc: 
                 q = tau.dot(up)
                 if q < 0:
                     q = -q
-                    tau = -tau
+                    tau = negated(tau)
                 n_len = length(normal)
                 friction = tau * FRICTION_GAIN * (-1.0) * DYNAMIC_FRICTION * n_len * fmath.tanh(
                     q / (DYNAMIC_FRICTION * n_len))
                 add_contact(C, pid, normal + damp_p, times)
-                add_contact(C, fids[sa], -(normal / 2 + damp_a / 2), times)
-                add_contact(C, fids[se], -(normal / 2 + damp_e / 2), times)
+                add_contact(C, fids[sa], negated(normal / 2 + damp_a / 2), times)
+                add_contact(C, fids[se], negated(normal / 2 + damp_e / 2), times)
                 add_contact(C, pid, friction, times)
-                add_contact(C, fids[sa], -(friction / 2), times)
-                add_contact(C, fids[se], -(friction / 2), times)
+                add_contact(C, fids[sa], negated(friction / 2), times)
+                add_contact(C, fids[se], negated(friction / 2), times)
 
 
 @ti.func
@@ -534,7 +542,14 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
     return overlaps
 
 
-SPRING_GROUP = 4
+SPRING_GROUP = 4  # edges per group of a spilled entry's scatters (and its springs off the CPU)
+SPRING_LANES = 8  # edges per group of the springs on the CPU: one AVX-512 vector of float64
+
+
+def spring_width():
+    """Edges per group of spring_groups(): on the CPU, where Taichi keeps vectors whole
+    (backend.use_backend), a group's square roots and divisions are one vector instruction each."""
+    return SPRING_LANES if impl.current_cfg().arch in (ti.x64, ti.arm64) else SPRING_GROUP
 
 
 @ti.func
@@ -550,21 +565,24 @@ def spring_scale(d, rest, k):
 
 
 @ti.func
-def spring_groups(SP: tmpl, SX: tmpl, SY: tmpl, ne, EA: tmpl, EB: tmpl, EK: tmpl, rest: tmpl, goal: tmpl, first):
-    """stage_forces' spring loop on global rows, SPRING_GROUP edges at a time: every read of a
-    group, then its arithmetic, then its writes: LLVM cannot tell a write to a global row from
+def spring_groups(SP: tmpl, SX: tmpl, SY: tmpl, ne, EA: tmpl, EB: tmpl, EK: tmpl, rest: tmpl, goal: tmpl, first,
+                  width: ti.template()):
+    """stage_forces' spring loop, `width` edges at a time: every read of a group, then its
+    arithmetic as vector operations, then its writes. On the CPU a group's square roots and
+    divisions are packed (a scalar loop is bound by them: a square root and a division per edge
+    and stage, which bit-identity keeps); on global rows LLVM can moreover not tell a write from
     the rows it reads, and per edge it reloaded every row's address and shape after each write.
-    The group stays scalar (its square roots are not packed). Returns the first edge not done
-    (the rest: stage_forces' own loop)."""
-    groups = ne // SPRING_GROUP
+    Lane by lane the arithmetic is the scalar loop's. Returns the first edge not done (the rest:
+    stage_forces' own loop)."""
+    groups = ne // width
     for g in range(groups):
-        e0 = g * SPRING_GROUP
-        ux = ti.Vector.zero(float, SPRING_GROUP)
-        uy = ti.Vector.zero(float, SPRING_GROUP)
-        gl = ti.Vector.zero(float, SPRING_GROUP)
-        rs = ti.Vector.zero(float, SPRING_GROUP)
-        ks = ti.Vector.zero(float, SPRING_GROUP)
-        for k in ti.static(range(SPRING_GROUP)):
+        e0 = g * width
+        ux = ti.Vector.zero(float, width)
+        uy = ti.Vector.zero(float, width)
+        gl = ti.Vector.zero(float, width)
+        rs = ti.Vector.zero(float, width)
+        ks = ti.Vector.zero(float, width)
+        for k in ti.static(range(width)):
             ia = EA[e0 + k]
             ib = EB[e0 + k]
             ux[k] = SP[2 * ia] - SP[2 * ib]
@@ -577,11 +595,11 @@ def spring_groups(SP: tmpl, SX: tmpl, SY: tmpl, ne, EA: tmpl, EB: tmpl, EK: tmpl
         s = spring_scale(d, r, ks)
         fx = s * ux
         fy = s * uy
-        for k in ti.static(range(SPRING_GROUP)):
+        for k in ti.static(range(width)):
             rest[e0 + k] = r[k]
             SX[e0 + k] = fx[k]
             SY[e0 + k] = fy[k]
-    return groups * SPRING_GROUP
+    return groups * width
 
 
 @ti.func
@@ -615,16 +633,16 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
     """F(stage P, stage V) in EvoGym's order: springs (every edge's first end, then every
     edge's second end), drag, gravity, contacts, the y<0 plane.
 
-    The spring loop has no scatter and writes its x and y parts to separate arrays (SX, SY), so
-    it vectorises on thread-local arrays; the scatters that follow keep the order. On the global
-    rows of a spilled entry (`listed`) spring_groups() and scatter_groups() do the edges in groups
-    of SPRING_GROUP, reads before writes, and these loops the last few. In the first RK4 stage the stage
+    The spring loop has no scatter and writes its x and y parts to separate arrays (SX, SY); on
+    the CPU, and on the global rows of a spilled entry (`listed`), spring_groups() does the edges
+    a vector at a time and the loop below the last few; the scatters that follow keep the order
+    (on global rows scatter_groups(), reads before writes). In the first RK4 stage the stage
     positions are the substep's positions, so the same edge lengths also move the rest lengths
     towards the actuator goals (spec §3.3) before the springs use them. F is complete for the
     n_int integrated points (coordinate()); the others' is never read."""
     e_from = 0
-    if ti.static(listed):
-        e_from = spring_groups(SP, SX, SY, ne, EA, EB, EK, rest, goal, first)
+    if ti.static(listed or spring_width() == SPRING_LANES):
+        e_from = spring_groups(SP, SX, SY, ne, EA, EB, EK, rest, goal, first, ti.static(spring_width()))
     for e in range(e_from, ne):
         u = point(SP, EA[e]) - point(SP, EB[e])
         d = length(u)
