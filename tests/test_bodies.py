@@ -124,27 +124,30 @@ def test_world_inputs_of_a_package_task():
 
 
 def test_a_large_world_keeps_each_entry_to_itself():
-    """Climber-v1's pipe (300 points) puts the entries' working state in global scratch rows
-    (kernels.advance's `spilled`): a robot steps the same bits alone as beside other robots, and
-    the pipe, pinned by fixed voxels, keeps its fixed corners where they were built. The kernel
-    skips the pipe's 415 inert springs (mesh.inert_edges) and integrates 140 of its 330 points
-    (mesh.integrated_points): with every spring and every point simulated the bits are the same."""
+    """Climber-v1's pipe (300 points) in global scratch rows (kernels.advance's `spilled`, as
+    Vulkan runs it): a robot steps the same bits alone as beside other robots, and the pipe,
+    pinned by fixed voxels, keeps its fixed corners where they were built. The kernel skips the
+    pipe's 415 inert springs (mesh.inert_edges) and integrates 140 of its 330 points
+    (mesh.integrated_points): with every spring and every point simulated the bits are the same,
+    and so they are in thread-local arrays, as the CPU runs the world."""
     biped, worm = np.array([[3, 3, 3], [3, 0, 3]]), np.array([[4, 4, 4, 4]])
-    together = BatchSim([worm, biped, worm], task="Climber-v1")
-    alone = BatchSim([biped], task="Climber-v1")
-    every_spring = BatchSim([biped], task="Climber-v1")
+    together = BatchSim([worm, biped, worm], task="Climber-v1", spill=True)
+    alone = BatchSim([biped], task="Climber-v1", spill=True)
+    every_spring = BatchSim([biped], task="Climber-v1", spill=True)
+    local = BatchSim([biped], task="Climber-v1")
     t = every_spring.topology
     assert t.counts[0, 1] - t.counts[0, 6] == 415 and t.counts[0, 0] - t.counts[0, 7] == 190
     t.counts[:, 6], t.counts[:, 7] = t.counts[:, 1], t.counts[:, 0]
     t.points[:] = torch.arange(t.points.shape[1], dtype=t.points.dtype)
-    assert together.spilled and alone.spilled
+    assert together.spilled and alone.spilled and not local.spilled
     rng = np.random.default_rng(1)
     for _ in range(4):
         a = rng.uniform(0.6, 1.6, 5)  # the biped's 5 actuators; the worm's 4
         together.step([a[:4], a, a[:4]])
         alone.step([a])
         every_spring.step([a])
-    assert torch.equal(alone.state, every_spring.state)
+        local.step([a])
+    assert torch.equal(alone.state, every_spring.state) and torch.equal(alone.state, local.state)
     pipe = together.gather_points(together.pos, together.body_points("pipe"))[1]
     assert torch.equal(pipe, alone.gather_points(alone.pos, alone.body_points("pipe"))[0])
     assert torch.equal(together.pos[1, :12], alone.pos[0, :12])
@@ -163,7 +166,7 @@ def test_a_substep_cut_into_vulkans_parts_gives_the_bits_of_the_whole():
     from voxtai.sim.resident import ResidentArrays
 
     bodies = [np.array([[3, 3, 3], [3, 0, 3]]), np.array([[4, 4, 4, 4]])]
-    whole, cut = BatchSim(bodies, task="BridgeWalker-v0"), BatchSim(bodies, task="BridgeWalker-v0")
+    whole, cut = (BatchSim(bodies, task="BridgeWalker-v0", spill=True) for _ in range(2))
     assert whole.spilled and kernels.SCENE_PARTS > 1
     parts = ResidentArrays(kernels, kernels.SCENE_PARTS, (*cut._local_sizes, False, True, True), cut.topology,
                            cut.terrain, cut._scratch, cut.state, cut.status, cut.metrics)

@@ -29,7 +29,7 @@ from voxtai.sim.threads import serial_pays
 from voxtai.sim.worlds import check_start, load_world, terrain_arrays
 
 MAX_BATCH = 1 << 17  # robots per simulator batch: about 5 GB of state and controllers at the most
-SPILL_ABOVE_POINTS = 128  # see BatchSim.spilled
+SPILL_ABOVE_POINTS = 128  # off the CPU; see BatchSim.spilled
 
 
 def local_array_sizes(rows: int, cols: int) -> tuple[int, int, int]:
@@ -58,7 +58,8 @@ class BatchSim:
     substeps = kernels  # the module whose `advance` step() launches (scripts/ab_kernel.py swaps in a variant)
 
     def __init__(self, bodies: Sequence, names: Sequence[str] | None = None, arch: str = "cpu",
-                 precision: str = "f64", task: str = "Walker-v0", fast_ground: bool = True):
+                 precision: str = "f64", task: str = "Walker-v0", fast_ground: bool = True,
+                 spill: bool | None = None):
         if len(bodies) == 0:
             raise VoxtaiError("a batch needs at least one body")
         if len(bodies) > MAX_BATCH:
@@ -97,12 +98,18 @@ class BatchSim:
         if self.has_bodies:
             extra = [sum(getattr(b.mesh, k) for b in self.world.bodies) for k in ("n_points", "n_edges", "n_voxels")]
             self._local_sizes = tuple(1 << (a + e - 1).bit_length() for a, e in zip(self._local_sizes, extra))
-        # A world of hundreds of points keeps each entry's working state in global scratch arrays
-        # (kernels.advance's `spilled`); so does every world with other bodies on Vulkan, whose
+        # Off the CPU a world of hundreds of points keeps each entry's working state in global scratch
+        # arrays (kernels.advance's `spilled`); so does every world with other bodies on Vulkan, whose
         # thread-local arrays lavapipe compiles for minutes (Pusher-v0: over 3 min against 30 s; a
         # step then costs 0.13 s against 0.16 s spilled, batch 16); every other world in
-        # thread-local arrays, as before (Walker-v0 on lavapipe: 0.10 s a step against 0.15 s spilled).
-        self.spilled = self.has_bodies and (self._local_sizes[0] > SPILL_ABOVE_POINTS or self.backend.resident)
+        # thread-local arrays (Walker-v0 on lavapipe: 0.10 s a step against 0.15 s spilled). On the
+        # CPU, where Taichi keeps vectors whole (backend.use_backend), thread-local arrays of the
+        # largest world compile in about a minute and step it 3x as fast as the scratch rows, with
+        # the same bits. `spill` overrides the choice (the tests run the scratch rows on the CPU).
+        if spill is None:
+            spill = self.has_bodies and (self.backend.resident or (
+                self.backend.arch != "cpu" and self._local_sizes[0] > SPILL_ABOVE_POINTS))
+        self.spilled = bool(spill) and self.has_bodies
         if self.spilled:
             n_p, n_e, n_v = shape_p[1], self.topology.edges.shape[1], self.topology.voxels.shape[1]
             self._local_sizes = (1, 1, 1)  # unused: one compiled kernel for every spilled world
