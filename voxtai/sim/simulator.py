@@ -91,12 +91,16 @@ class BatchSim:
         self.pos, self.vel, self.vel_true, self.pos_last = self.state.unbind(0)
         # Sizes of the kernel's thread-local arrays: one compiled kernel per bounding-box size. A world
         # with other bodies adds their counts, rounded up to a power of two so that worlds of similar
-        # size share one compiled kernel (its loops run to each entry's own counts).
+        # size share one compiled kernel (its loops run to each entry's own counts); of its springs
+        # only the live ones (batch.pack), the only ones the kernel reads: the four large worlds then
+        # share one kernel, which compiles in 19 s quick (with all their springs two, 71 s).
         rows, cols = max(m.body.shape[0] for m in self.meshes), max(m.body.shape[1] for m in self.meshes)
         self._local_sizes = local_array_sizes(rows, cols)
         self.has_bodies = bool(self.world.bodies)
         if self.has_bodies:
             extra = [sum(getattr(b.mesh, k) for b in self.world.bodies) for k in ("n_points", "n_edges", "n_voxels")]
+            counts = self.topology.counts[0]
+            extra[1] -= int(counts[1] - counts[6])  # the world's inert springs (a robot has none)
             self._local_sizes = tuple(1 << (a + e - 1).bit_length() for a, e in zip(self._local_sizes, extra))
         # Off the CPU a world of hundreds of points keeps each entry's working state in global scratch
         # arrays (kernels.advance's `spilled`); so does every world with other bodies on Vulkan, whose
