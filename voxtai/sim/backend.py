@@ -71,10 +71,10 @@ COMPILE_MODES = ("optimized", "quick")
 
 def compile_mode() -> str:
     """$VOXTAI_COMPILE: `optimized` (default) runs Taichi's own IR passes before LLVM's; `quick`
-    skips them. Compiling one variant of the step kernel takes about 93 CPU seconds optimized and
-    4 quick, and the kernel then runs about 12 % slower (Walker-v0, batch 1024, on the README's
-    VM, 2026-12-20), with the same bits (scripts/same_bits.py). Quick suits short jobs and the
-    test suite; a study should keep the default."""
+    skips them, with the same bits (scripts/same_bits.py). On the CPU, with vectors kept whole,
+    Walker-v0's step kernel compiles in about 5 s optimized and 2 quick, and the two ran within
+    the VM's noise of each other (batch 1024, 2026-12-25; before, 93 and 4 s, quick 12 % slower).
+    Quick suits short jobs and the test suite; a study should keep the default."""
     mode = os.environ.get("VOXTAI_COMPILE", "optimized")
     if mode not in COMPILE_MODES:
         raise VoxtaiError(f"VOXTAI_COMPILE={mode!r} is not a compile mode; choose one of {', '.join(COMPILE_MODES)}")
