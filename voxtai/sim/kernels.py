@@ -80,7 +80,8 @@ assert SUBSTEPS % SPIRV_SUBSTEPS == 0
 # thread pool (threads.py).
 ROBOT_STEP_CPU_S = {"f32": 20e-6, "f64": 45e-6}
 FAR_PAIR = 256  # see surface_pairs()
-CHUNK = 8  # consecutive surface voxels per box of a scene's broad phase (see contacts())
+CHUNK_BITS = 3
+CHUNK = 1 << CHUNK_BITS  # consecutive surface voxels per box of a scene's broad phase (see contacts())
 CELL_SLACK = 1e-6  # cells; see contacts()
 LIMIT_MARGIN = 1e-5  # relative, on squared lengths; see edge_limits()
 
@@ -403,22 +404,28 @@ def terrain_range(x_lo, x_hi, walker: tmpl, ter_cells: tmpl):
 
 
 @ti.func
+def box_meets(box: tmpl, r, x_lo, x_hi):
+    """Box row r meets x_lo..x_hi (every comparison evaluated: Taichi's `and` does not short-circuit)."""
+    return box[r, 0] <= x_hi[0] and x_lo[0] <= box[r, 2] and box[r, 1] <= x_hi[1] and x_lo[1] <= box[r, 3]
+
+
+@ti.func
 def chunk_candidates(box: tmpl, cand: tmpl, ix, n_surf, nv, x_lo, x_hi):
     """A scene's broad phase for surface voxel ix: the surface voxels iy > ix whose boxes meet
     x_lo..x_hi, into `cand` in index order (so forces add up in the same order as over every iy),
-    skipping whole each chunk whose box misses (box rows nv + c). Returns their count."""
+    skipping whole each chunk whose box misses (box rows nv + c); the chunk that holds ix + 1 is
+    tested voxel by voxel unless ix + 1 begins it. Chunk by chunk with shifts (indices are never
+    negative, where Taichi's // and % pay for floor semantics), each voxel's hit appended without a
+    branch. Returns their count."""
     n_cand = 0
-    iy = ix + 1
-    while iy < n_surf:
-        c = iy // CHUNK
-        if iy % CHUNK == 0 and not (box[nv + c, 0] <= x_hi[0] and x_lo[0] <= box[nv + c, 2]
-                                    and box[nv + c, 1] <= x_hi[1] and x_lo[1] <= box[nv + c, 3]):
-            iy += CHUNK
-        else:
-            if box[iy, 0] <= x_hi[0] and x_lo[0] <= box[iy, 2] and box[iy, 1] <= x_hi[1] and x_lo[1] <= box[iy, 3]:
+    first = ix + 1
+    for c in range(first >> CHUNK_BITS, (n_surf + CHUNK - 1) >> CHUNK_BITS):
+        start = c << CHUNK_BITS
+        lo = ti.max(start, first)
+        if lo > start or box_meets(box, nv + c, x_lo, x_hi):
+            for iy in range(lo, ti.min(start + CHUNK, n_surf)):
                 cand[n_cand] = iy
-                n_cand += 1
-            iy += 1
+                n_cand += ti.select(box_meets(box, iy, x_lo, x_hi), 1, 0)
     return n_cand
 
 
@@ -493,7 +500,7 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
             y_lo = ti.Vector([0.0, 0.0])
             y_hi = ti.Vector([H, H])
             if iy < n_surf:
-                if box[iy, 0] <= x_hi[0] and x_lo[0] <= box[iy, 2] and box[iy, 1] <= x_hi[1] and x_lo[1] <= box[iy, 3]:
+                if box_meets(box, iy, x_lo, x_hi):
                     touching = True
                     bits = 0
                     if ti.static(scene):
