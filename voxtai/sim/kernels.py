@@ -5,10 +5,10 @@ robot with the world's other bodies where the task has them (scene.py).
 One Taichi thread advances one batch entry (a robot, and the bodies of its world) through all its
 env steps. The entry's point state and topology are loaded once per call into thread-local arrays
 (registers/stack, sized by the batch's largest entry), so the 30 substeps per step touch no global
-memory; a world of hundreds of points (a soft bridge, a pipe, loose blocks) keeps them in global
-scratch rows instead (`spilled`, EntryView), with the same arithmetic. Arithmetic runs in EvoGym's
-order (springs in edge order, constraints Jacobi then Gauss-Seidel, contacts in voxel-index
-order), so a robot's trajectory does not depend on what else is in the batch.
+memory; off the CPU a world of hundreds of points (a soft bridge, a pipe, loose blocks) keeps them
+in global scratch rows instead (`spilled`, EntryView), with the same arithmetic. Arithmetic runs
+in EvoGym's order (springs in edge order, constraints Jacobi then Gauss-Seidel, contacts in
+voxel-index order), so a robot's trajectory does not depend on what else is in the batch.
 
 Speed on CPU comes from vector instructions within one robot: point arrays are flat (x0, y0, x1,
 y1, ...), the topology is copied to local arrays once per call, every loop that computes per-edge
