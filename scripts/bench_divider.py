@@ -52,14 +52,7 @@ def spring_loop(variant: ti.template(), reps: ti.i32, ends: arr, k: arr, rest: a
             UX[e] = P[2 * ends[e, 0]] - P[2 * ends[e, 1]]
             UY[e] = P[2 * ends[e, 0] + 1] - P[2 * ends[e, 1] + 1]
         for r in range(reps):
-            if ti.static(variant == 0):  # the kernel's loop: groups, then the last few edges one by one
-                e_from = spring_groups(P, SX, SY, ne, EA, EB, EK, R, G, False, ti.static(spring_width()))
-                for e in range(e_from, ne):
-                    u = ti.Vector([P[2 * EA[e]] - P[2 * EB[e]], P[2 * EA[e] + 1] - P[2 * EB[e] + 1]])
-                    d = ti.sqrt(u[0] * u[0] + u[1] * u[1])
-                    s = (d - R[e]) * EK[e] / d
-                    SX[e], SY[e] = s * u[0], s * u[1]
-            elif ti.static(variant == 2):  # the divider's work alone, a vector of SPRING_LANES at a time
+            if ti.static(variant == 2):  # the divider's work alone, a vector of SPRING_LANES at a time
                 for g in range(ne // SPRING_LANES):
                     x = ti.Vector([UX[g * SPRING_LANES + j] for j in ti.static(range(SPRING_LANES))])
                     y = ti.Vector([UY[g * SPRING_LANES + j] for j in ti.static(range(SPRING_LANES))])
@@ -68,12 +61,15 @@ def spring_loop(variant: ti.template(), reps: ti.i32, ends: arr, k: arr, rest: a
                     for j in ti.static(range(SPRING_LANES)):
                         SX[g * SPRING_LANES + j] = v[j]
             else:
-                for e in range(ne):
+                e_from = 0
+                if ti.static(variant == 0):  # the kernel's loop: groups, then the last few edges one by one
+                    e_from = spring_groups(P, SX, SY, ne, EA, EB, EK, R, G, False, ti.static(spring_width()))
+                for e in range(e_from, ne):
                     ia, ib = EA[e], EB[e]
                     ux, uy = P[2 * ia] - P[2 * ib], P[2 * ia + 1] - P[2 * ib + 1]
                     d = ux * ux + uy * uy
                     s = (d - R[e]) * EK[e] * d
-                    if ti.static(variant == 3):  # the spring force edge by edge
+                    if ti.static(variant != 1):  # the spring force (variant 1 without its sqrt and division)
                         d = ti.sqrt(d)
                         s = (d - R[e]) * EK[e] / d
                     SX[e], SY[e] = s * ux, s * uy

@@ -92,8 +92,9 @@ class BatchSim:
         # Sizes of the kernel's thread-local arrays: one compiled kernel per bounding-box size. A world
         # with other bodies adds their counts, rounded up to a power of two so that worlds of similar
         # size share one compiled kernel (its loops run to each entry's own counts); of its springs
-        # only the live ones (batch.pack), the only ones the kernel reads: the four large worlds then
-        # share one kernel, which compiles in 19 s quick (with all their springs two, 71 s).
+        # only the live ones (batch.pack), the only ones the kernel reads: for a 5x5 robot the four
+        # large worlds then share two kernels, compiled in 24 and 14 s quick (with all their springs
+        # also two, 52 and 19 s).
         rows, cols = max(m.body.shape[0] for m in self.meshes), max(m.body.shape[1] for m in self.meshes)
         self._local_sizes = local_array_sizes(rows, cols)
         self.has_bodies = bool(self.world.bodies)
