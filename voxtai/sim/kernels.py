@@ -830,11 +830,11 @@ def advance(n_steps: ti.i32, first: ti.i32, parts: ti.template(), part: ti.i32, 
     """Advance every unfinished robot by up to n_steps env steps with its held `actions`
     (advance_entry); `spilled` keeps each entry's working state in the flat global scratch arrays
     `reals` (B x 18 rows of max(2 NP, NE)), `ints` (B x 7 rows of max(4 NV, 2 NP, NE)) and `box`
-    (B rows of 4 x (NV + NV / 8 + 1)) instead
-    of thread-local arrays sized max_points, max_edges, max_voxels: a world of hundreds of points
-    (a soft bridge, a pipe, a field of loose blocks) would not fit a thread's registers and stack,
-    and Taichi compiles local arrays of that size for many minutes. Elsewhere the scratch arrays
-    are not read (one element each will do)."""
+    (B rows of 4 x (NV + NV / 8 + 1)) instead of thread-local arrays sized max_points, max_edges,
+    max_voxels, off the CPU: lavapipe compiles a world with other bodies in thread-local arrays for
+    minutes, and a CUDA thread's registers would not hold a world of hundreds of points (a soft
+    bridge, a pipe, a field of loose blocks). Elsewhere the scratch arrays are not read (one
+    element each will do)."""
     # Taichi's CPU backend hands each thread at least 512 consecutive iterations, which would put
     # a batch of up to 512 robots on one core. With spread = CPU_SPREAD robot b owns iterations
     # b * spread ... and the others are skipped (a few ns each, against ~1e5 cycles per
