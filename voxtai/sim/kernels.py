@@ -14,7 +14,9 @@ Speed on CPU comes from vector instructions within one robot: point arrays are f
 y1, ...), the topology is copied to local arrays once per call, every loop that computes per-edge
 values (spring forces, limit corrections) is separate from the scatter that adds them to points,
 which keeps EvoGym's summation order, and the spring forces are computed a vector of edges at a
-time (spring_groups), their square roots and divisions packed.
+time (spring_groups), their square roots and divisions packed. In a world with other bodies each
+movable surface voxel's contact candidates are listed once and kept while the boxes stay within
+a margin (build_pair_lists), instead of a scan of the surface in every substep.
 
 Global arrays are torch tensors passed as ndarrays, a few tables rather than one array per
 quantity because each argument costs Python time on every launch (B robots, padded; the counts
@@ -82,6 +84,8 @@ ROBOT_STEP_CPU_S = {"f32": 20e-6, "f64": 45e-6}
 FAR_PAIR = 256  # see surface_pairs()
 CHUNK_BITS = 3
 CHUNK = 1 << CHUNK_BITS  # consecutive surface voxels per box of a scene's broad phase (see contacts())
+PAIR_MARGIN = 0.04  # grid units by which a listed pair's boxes may miss when listed; see build_pair_lists()
+PAIR_SLOTS = 8  # listed candidates per voxel that a thread-local entry has room for; see build_pair_lists()
 CELL_SLACK = 1e-6  # cells; see contacts()
 LIMIT_MARGIN = 1e-5  # relative, on squared lengths; see edge_limits()
 
@@ -99,7 +103,9 @@ def cross(u, v):
 @ti.func
 def negated(u):
     """-u, component by component: Taichi's LLVM code generator emits an integer negation for a
-    whole float vector when it keeps vectors unscalarised (backend.use_backend)."""
+    whole float vector when it keeps vectors unscalarised (backend.use_backend). In that mode a
+    comparison of whole vectors is wrong too (`v <= t` of an 8-vector read back as 1 in lane 0 and
+    0 elsewhere, whatever v held; Taichi 1.7.4): compare component by component."""
     return ti.Vector([-u[0], -u[1]])
 
 
@@ -410,9 +416,9 @@ def box_meets(box: tmpl, r, x_lo, x_hi):
 
 
 @ti.func
-def chunk_candidates(box: tmpl, cand: tmpl, ix, n_surf, nv, x_lo, x_hi):
+def chunk_candidates(box: tmpl, cand: tmpl, base, ix, n_surf, nv, x_lo, x_hi):
     """A scene's broad phase for surface voxel ix: the surface voxels iy > ix whose boxes meet
-    x_lo..x_hi, into `cand` in index order (so forces add up in the same order as over every iy),
+    x_lo..x_hi, into `cand` from `base` in index order (so forces add up in the same order as over every iy),
     skipping whole each chunk whose box misses (box rows nv + c); the chunk that holds ix + 1 is
     tested voxel by voxel unless ix + 1 begins it. Chunk by chunk with shifts (indices are never
     negative, where Taichi's // and % pay for floor semantics), each voxel's hit appended without a
@@ -424,15 +430,108 @@ def chunk_candidates(box: tmpl, cand: tmpl, ix, n_surf, nv, x_lo, x_hi):
         lo = ti.max(start, first)
         if lo > start or box_meets(box, nv + c, x_lo, x_hi):
             for iy in range(lo, ti.min(start + CHUNK, n_surf)):
-                cand[n_cand] = iy
+                cand[base + n_cand] = iy
                 n_cand += ti.select(box_meets(box, iy, x_lo, x_hi), 1, 0)
     return n_cand
 
 
 @ti.func
+def list_room(cand: tmpl, starts: tmpl):
+    """Where a thread-local entry's pair lists end in `cand` and a voxel's own scan begins: the
+    last max_voxels slots hold the scan (starts: max_voxels + 2)."""
+    return ti.static(cand.n - (starts.n - 2))
+
+
+@ti.func
+def built_row(box: tmpl, starts: tmpl, ix):
+    """The row of `box` that keeps movable surface voxel ix's box as it was when the pair lists were
+    built: the last max_voxels rows of a thread-local entry's box array (starts: max_voxels + 2)."""
+    return ti.static(box.n - (starts.n - 2)) + ix
+
+
+@ti.func
+def lists_hold(box: tmpl, starts: tmpl, n_move):
+    """The pair lists are built and no movable box has moved by more than PAIR_MARGIN / 4 on any
+    side since (a NaN counts as moved)."""
+    moved = 0
+    if starts[0] == 1:
+        for ix in range(n_move):
+            r = built_row(box, starts, ix)
+            for k in ti.static(range(4)):
+                moved |= ti.select(ti.abs(box[ix, k] - box[r, k]) <= PAIR_MARGIN / 4, 0, 1)
+    return starts[0] == 1 and moved == 0
+
+
+@ti.func
+def build_pair_lists(box: tmpl, cand: tmpl, starts: tmpl, n_move, n_surf, nv):
+    """Each movable surface voxel X's candidates for the substeps to come: the voxels Y > X whose
+    boxes meet X's widened by PAIR_MARGIN, in index order, list after list in `cand` (X's from
+    starts[1 + ix] to starts[2 + ix]), and every movable box as it is now in its built row. While
+    no movable box moves by more than PAIR_MARGIN / 4 on a side (lists_hold), two boxes that meet
+    were within PAIR_MARGIN / 2 of each other when listed, so every meeting pair is in its list,
+    and the contact pass tests each listed pair's boxes as they are: the same pairs in the same
+    order as a scan in every substep, so the same bits. Lists that would outgrow the room
+    (PAIR_SLOTS per voxel) are not built (starts[0] = 2), and every substep of the call scans.
+    Reads the chunks' boxes of this substep (scene_broad_phase)."""
+    room = list_room(cand, starts)
+    widen = ti.Vector([PAIR_MARGIN, PAIR_MARGIN])
+    total = 0
+    state = 1
+    for ix in range(n_move):
+        starts[1 + ix] = total
+        r = built_row(box, starts, ix)
+        for k in ti.static(range(4)):
+            box[r, k] = box[ix, k]
+        if state == 1:
+            if total + n_surf - ix - 1 > room:
+                state = 2
+            else:
+                x_lo = ti.Vector([box[ix, 0], box[ix, 1]]) - widen
+                x_hi = ti.Vector([box[ix, 2], box[ix, 3]]) + widen
+                total += chunk_candidates(box, cand, total, ix, n_surf, nv, x_lo, x_hi)
+    starts[1 + n_move] = total
+    starts[0] = state
+
+
+@ti.func
+def scene_broad_phase(box: tmpl, cand: tmpl, starts: tmpl, n_move, n_surf, nv, listed: tmpl):
+    """A scene's broad phase at the start of a substep's contact pass: with `listed` (thread-local
+    entries) the pair lists, rebuilt when they no longer hold; otherwise, or where they outgrew
+    their room, the movable chunks' boxes for a scan per voxel (scene_candidates)."""
+    rebuild = False
+    scans = True
+    if ti.static(listed):
+        rebuild = starts[0] != 2 and not lists_hold(box, starts, n_move)
+        scans = rebuild or starts[0] == 2
+    if scans:
+        chunk_boxes(box, nv, 0, (n_move + CHUNK - 1) // CHUNK, n_surf)
+    if ti.static(listed):
+        if rebuild:
+            build_pair_lists(box, cand, starts, n_move, n_surf, nv)
+
+
+@ti.func
+def scene_candidates(box: tmpl, cand: tmpl, starts: tmpl, ix, n_surf, nv, x_lo, x_hi, listed: tmpl):
+    """Where surface voxel ix's candidates lie in `cand`, and how many: its pair list, or a scan
+    of the chunks (chunk_candidates) into the room after the lists."""
+    first = 0
+    count = 0
+    if ti.static(listed):
+        if starts[0] == 1:
+            first = starts[1 + ix]
+            count = starts[2 + ix] - first
+        else:
+            first = list_room(cand, starts)
+            count = chunk_candidates(box, cand, first, ix, n_surf, nv, x_lo, x_hi)
+    else:
+        count = chunk_candidates(box, cand, 0, ix, n_surf, nv, x_lo, x_hi)
+    return first, count
+
+
+@ti.func
 def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move, n, nv, VP: tmpl, VF: tmpl,
-             VRC: tmpl, VB: tmpl, pair_bits: tmpl, cand: tmpl, walker: tmpl, scene: tmpl, ter_geom: tmpl,
-             ter_flags: tmpl, ter_cells: tmpl, x_from, x_to, zero):
+             VRC: tmpl, VB: tmpl, pair_bits: tmpl, cand: tmpl, starts: tmpl, walker: tmpl, scene: tmpl,
+             listed: tmpl, ter_geom: tmpl, ter_flags: tmpl, ter_cells: tmpl, x_from, x_to, zero):
     """Contact forces C from P and vel_true U; returns the instability count (spec §3.6, §4).
     Surface voxels X = x_from ... x_to - 1 of the n_move movable ones, C zeroed first where `zero`
     (all of them at once on the CPU; a few launches' shares on Vulkan, advance_entry's `parts`).
@@ -458,14 +557,15 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
     phase: the surface list is cut into chunks of CHUNK consecutive voxels (a body's voxels are
     stored row by row, so a chunk is a compact strip), each chunk's box is kept in `box` rows nv
     ..., and a chunk whose box misses X's is skipped whole; the pairs found are visited in the same
-    order as without it, so the forces are the same bits.
+    order as without it, so the forces are the same bits. With `listed` the scan runs only when
+    the pair lists kept from an earlier substep no longer hold (build_pair_lists).
     """
     if zero:
         for j in range(2 * n):
             C[j] = 0.0
     surface_boxes(P, box, surface, 0, n_move, VP)  # the pinned voxels' boxes never change (pinned_boxes)
     if ti.static(scene):
-        chunk_boxes(box, nv, 0, (n_move + CHUNK - 1) // CHUNK, n_surf)
+        scene_broad_phase(box, cand, starts, n_move, n_surf, nv, listed)
     overlaps = 0
     k = 0  # pair index, in the loops' order (outside a scene, where X runs over them all)
     for ix in range(x_from, x_to):
@@ -482,9 +582,9 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
         # In a scene the pairs are the candidates Y > X whose boxes meet X's (chunk_candidates).
         first_it = ix + 1
         end_it = n_surf + n_terrain
-        n_cand = 0
+        c_from, n_cand = 0, 0
         if ti.static(scene):
-            n_cand = chunk_candidates(box, cand, ix, n_surf, nv, x_lo, x_hi)
+            c_from, n_cand = scene_candidates(box, cand, starts, ix, n_surf, nv, x_lo, x_hi, listed)
             first_it = 0
             end_it = n_cand + n_terrain
         for it in range(first_it, end_it):
@@ -492,7 +592,7 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
             if ti.static(scene):
                 iy = n_surf + it - n_cand
                 if it < n_cand:
-                    iy = cand[it]
+                    iy = cand[c_from + it]
             touching = False
             times = 1
             shared_x = 0
@@ -716,8 +816,11 @@ def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, hits: tmpl, ne, EA: tmpl, EB: tmpl,
     x = -0.0, and no position is -0.0: a sum is -0.0 only if both its terms are). So a test of
     the squared length against bounds widened by LIMIT_MARGIN, far beyond the test's round-off in
     either precision (lo2, hi2), lists the edges that may be out, in edge order, and only those
-    pay the square root and divisions and move their points. In a `scene`, the +-25 % correction
-    leaves fixed points (FX) where they are, as EvoGym's does."""
+    pay the square root and divisions and move their points. The rigid sides take the same test
+    one by one, in their order (a side's test sees the moves of the sides before it): a world of
+    rigid blocks (Traverser-v0: 620 sides) no longer pays a chain of dependent square roots and
+    divisions for sides that stay inside +-3 %. In a `scene`, the +-25 % correction leaves fixed
+    points (FX) where they are, as EvoGym's does."""
     n_hits = 0
     for e in range(ne):
         q = squared_length(point(P, EA[e]) - point(P, EB[e]))
@@ -747,9 +850,12 @@ def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, hits: tmpl, ne, EA: tmpl, EB: tmpl,
     for j in range(n_rigid):
         e = rigid[j]
         ia, ib = EA[e], EB[e]
-        c = limit_correction(P, ia, ib, EL0[e], 0.97, 1.03, False)
-        set_point(P, ia, point(P, ia) - c * 0.5)
-        set_point(P, ib, point(P, ib) + c * 0.5)
+        l0 = EL0[e]
+        q = squared_length(point(P, ia) - point(P, ib))
+        if q > l0 * l0 * (1.03 * 1.03 * (1.0 - LIMIT_MARGIN)) or q < l0 * l0 * (0.97 * 0.97 * (1.0 + LIMIT_MARGIN)):
+            c = limit_correction(P, ia, ib, l0, 0.97, 1.03, False)
+            set_point(P, ia, point(P, ia) - c * 0.5)
+            set_point(P, ib, point(P, ib) + c * 0.5)
 
 
 @ti.func
@@ -812,7 +918,8 @@ def spilled_arrays(b, edges, voxels, edge_params, reals, real_row, ints, int_row
                 EntryView(edge_params, (b,), (1,)), EntryView(voxels, (b,), shift=VOX_POINTS),
                 EntryView(voxels, (b,), shift=VOX_FLAGS), EntryView(voxels, (b,), shift=VOX_INFO),
                 EntryView(voxels, (b,), (VOX_BODY,)))
-    return topology + tuple(scratch[name] for name in LOCAL_ORDER) + (FlatView(box, b * box_row, 4),)
+    return topology + tuple(scratch[name] for name in LOCAL_ORDER) + (FlatView(box, b * box_row, 4),
+                                                                        scratch["carry"])  # starts: unused (not listed)
 
 
 # advance_entry()'s working arrays after the topology (EA, EB, EK, EL0, VP, VF, VRC, VB).
@@ -877,7 +984,9 @@ def advance(n_steps: ti.i32, first: ti.i32, parts: ti.template(), part: ti.i32, 
                 hits = ti.Vector.zero(ti.i32, max_edges)
                 FX = ti.Vector.zero(ti.i32, 2 * max_points)  # 1 at both coordinates of a fixed point (scene only)
                 pair_bits = ti.Vector.zero(ti.i32, 1 if ti.static(scene) else max_voxels * (max_voxels - 1) // 2)
-                cand = ti.Vector.zero(ti.i32, max_voxels if ti.static(scene) else 1)  # see contacts()
+                # a scene's pair lists and a scan's room after them; the lists' bounds (see build_pair_lists)
+                cand = ti.Vector.zero(ti.i32, (PAIR_SLOTS + 1) * max_voxels if ti.static(scene) else 1)
+                starts = ti.Vector.zero(ti.i32, max_voxels + 2 if ti.static(scene) else 1)
                 carry = ti.Vector.zero(ti.i32, 1)  # between a substep's parts (Vulkan, spilled only)
                 P = ti.Vector.zero(float, 2 * max_points)
                 V = ti.Vector.zero(float, 2 * max_points)
@@ -895,12 +1004,14 @@ def advance(n_steps: ti.i32, first: ti.i32, parts: ti.template(), part: ti.i32, 
                 rest = ti.Vector.zero(float, max_edges)
                 EX = ti.Vector.zero(float, max_edges)  # per-edge spring force or limit correction
                 EY = ti.Vector.zero(float, max_edges)
-                box_local = ti.Matrix.zero(float, max_voxels + (max_voxels // CHUNK + 1 if ti.static(scene) else 0), 4)
+                # voxel boxes; in a scene then chunk boxes and the boxes the pair lists were built on
+                box_local = ti.Matrix.zero(float, max_voxels + (max_voxels // CHUNK + 1 + max_voxels if ti.static(scene)
+                                                                else 0), 4)
                 advance_entry(b, n_steps, first, parts, part, substeps, walker, scene, False, actions, state, status,
                               metrics, counts, edges, edge_params, voxels, ter_geom, ter_flags, ter_cells,
                               *ti.static((EntryView(points, (b,)),)), EA, EB, EK, EL0, VP, VF, VRC, VB, rigid, surface,
                               LO2, HI2, hits, FX, pair_bits, cand, carry, P, V, U, Q, P0, V0, SP, SV, AP, AV, F, C, goal,
-                              rest, EX, EY, box_local)
+                              rest, EX, EY, box_local, starts)
 
 
 @ti.func
@@ -910,7 +1021,7 @@ def advance_entry(b, n_steps, first, parts: tmpl, part, substeps: tmpl, walker: 
                   EB: tmpl, EK: tmpl, EL0: tmpl, VP: tmpl, VF: tmpl, VRC: tmpl, VB: tmpl, rigid: tmpl, surface: tmpl,
                   LO2: tmpl, HI2: tmpl, hits: tmpl, FX: tmpl, pair_bits: tmpl, cand: tmpl, carry: tmpl, P: tmpl,
                   V: tmpl, U: tmpl, Q: tmpl, P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl, AV: tmpl, F: tmpl,
-                  C: tmpl, goal: tmpl, rest: tmpl, EX: tmpl, EY: tmpl, box: tmpl):
+                  C: tmpl, goal: tmpl, rest: tmpl, EX: tmpl, EY: tmpl, box: tmpl, starts: tmpl):
     """Entry b's n_steps env steps (advance()), on its arrays, thread-local or `spilled` views.
 
     With `walker` set the terrain is Walker-v0's ground and the kernel ends an episode at its goal;
@@ -958,8 +1069,8 @@ def advance_entry(b, n_steps, first, parts: tmpl, part, substeps: tmpl, walker: 
                     overlaps = 0
                     if x_to > x_from or not ti.static(parts):
                         overlaps = contacts(P, U, C, box, surface, n_surf, n_move, n, nv, VP, VF, VRC, VB, pair_bits,
-                                            cand, walker, scene, ter_geom, ter_flags, ter_cells, x_from, x_to,
-                                            x_from == 0)
+                                            cand, starts, walker, scene, ti.static(scene and not spilled), ter_geom,
+                                            ter_flags, ter_cells, x_from, x_to, x_from == 0)
                     if ti.static(parts):  # the overlaps counted so far in this substep
                         overlaps += ti.select(part == 0, 0, carry[0])
                         carry[0] = overlaps

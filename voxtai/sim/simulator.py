@@ -89,45 +89,59 @@ class BatchSim:
         # One array for the point state, so the kernel takes it as one argument (batch.Topology).
         self.state = zeros(4, *shape_p)
         self.pos, self.vel, self.vel_true, self.pos_last = self.state.unbind(0)
-        # Sizes of the kernel's thread-local arrays: one compiled kernel per bounding-box size. A world
-        # with other bodies adds their counts, rounded up to a power of two so that worlds of similar
-        # size share one compiled kernel (its loops run to each entry's own counts); of its springs
-        # only the live ones (batch.pack), the only ones the kernel reads: for a 5x5 robot the four
-        # large worlds then share two kernels, compiled in 24 and 14 s quick (with all their springs
-        # also two, 52 and 19 s).
-        rows, cols = max(m.body.shape[0] for m in self.meshes), max(m.body.shape[1] for m in self.meshes)
-        self._local_sizes = local_array_sizes(rows, cols)
         self.has_bodies = bool(self.world.bodies)
-        if self.has_bodies:
-            extra = [sum(getattr(b.mesh, k) for b in self.world.bodies) for k in ("n_points", "n_edges", "n_voxels")]
-            counts = self.topology.counts[0]
-            extra[1] -= int(counts[1] - counts[6])  # the world's inert springs (a robot has none)
-            self._local_sizes = tuple(1 << (a + e - 1).bit_length() for a, e in zip(self._local_sizes, extra))
-        # Off the CPU a world of hundreds of points keeps each entry's working state in global scratch
-        # arrays (kernels.advance's `spilled`); so does every world with other bodies on Vulkan, whose
-        # thread-local arrays lavapipe compiles for minutes (Pusher-v0: over 3 min against 30 s; a
-        # step then costs 0.13 s against 0.16 s spilled, batch 16); every other world in
-        # thread-local arrays (Walker-v0 on lavapipe: 0.10 s a step against 0.15 s spilled). On the
-        # CPU, where Taichi keeps vectors whole (backend.use_backend), thread-local arrays of the
-        # largest world compile in about a minute and step it 3x as fast as the scratch rows, with
-        # the same bits. `spill` overrides the choice (the tests run the scratch rows on the CPU).
-        if spill is None:
-            spill = self.has_bodies and (self.backend.resident or (
-                self.backend.arch != "cpu" and self._local_sizes[0] > SPILL_ABOVE_POINTS))
-        self.spilled = bool(spill) and self.has_bodies
-        if self.spilled:
-            n_p, n_e, n_v = shape_p[1], self.topology.edges.shape[1], self.topology.voxels.shape[1]
-            self._local_sizes = (1, 1, 1)  # unused: one compiled kernel for every spilled world
-            self._scratch = (zeros(b * len(kernels.SPILL_REALS) * max(2 * n_p, n_e)),
-                             zeros(b * len(kernels.SPILL_INTS) * max(4 * n_v, 2 * n_p, n_e), dtype=torch.int32),
-                             zeros(b * (n_v + n_v // kernels.CHUNK + 1) * 4))
-        else:
-            self._scratch = (zeros(1), zeros(1, dtype=torch.int32), zeros(1))
+        local_sizes = self._thread_local_sizes()
+        self.spilled = self._spills(spill, local_sizes[0])
+        # One compiled kernel per size of its thread-local arrays; one for every spilled world.
+        self._local_sizes = (1, 1, 1) if self.spilled else local_sizes
+        self._scratch = self._scratch_rows(zeros)
         self._resident: ResidentArrays | None = None  # the kernel's arguments on a Vulkan device
         self.status = zeros(b, 4, dtype=torch.int32)
         self.metrics = zeros(b, 4)
         self.draw_offsets = np.zeros((b, 2), np.int64)  # cells the drawn bodies are moved by (worlds.World.drawn)
         self.reset()
+
+    def _thread_local_sizes(self) -> tuple[int, int, int]:
+        """Points, edges and voxels of the kernel's thread-local arrays: the bounds of the batch's
+        bounding box, and in a world with other bodies their counts added, rounded up to a power
+        of two so that worlds of similar size share one compiled kernel (its loops run to each
+        entry's own counts); of its springs only the live ones (batch.pack), the only ones the
+        kernel reads: for a 5x5 robot the four large worlds then share two kernels, compiled in 24
+        and 14 s quick (with all their springs also two, 52 and 19 s)."""
+        rows, cols = max(m.body.shape[0] for m in self.meshes), max(m.body.shape[1] for m in self.meshes)
+        sizes = local_array_sizes(rows, cols)
+        if not self.has_bodies:
+            return sizes
+        extra = [sum(getattr(b.mesh, k) for b in self.world.bodies) for k in ("n_points", "n_edges", "n_voxels")]
+        counts = self.topology.counts[0]
+        extra[1] -= int(counts[1] - counts[6])  # the world's inert springs (a robot has none)
+        return tuple(1 << (a + e - 1).bit_length() for a, e in zip(sizes, extra))
+
+    def _spills(self, spill: bool | None, local_points: int) -> bool:
+        """Whether each entry's working state lives in global scratch rows (kernels.advance's
+        `spilled`). Off the CPU a world of hundreds of points does, and so does every world with
+        other bodies on Vulkan, whose thread-local arrays lavapipe compiles for minutes (Pusher-v0:
+        over 3 min against 30 s; a step then costs 0.13 s against 0.16 s spilled, batch 16); every
+        other world runs in thread-local arrays (Walker-v0 on lavapipe: 0.10 s a step against 0.15 s
+        spilled). On the CPU, where Taichi keeps vectors whole (backend.use_backend), thread-local
+        arrays of the largest world compile in about a minute and step it 3x as fast as the scratch
+        rows, with the same bits. `spill` overrides the choice (the tests run the scratch rows on
+        the CPU). local_points: the thread-local arrays' points (_thread_local_sizes)."""
+        if spill is None:
+            spill = self.has_bodies and (self.backend.resident or (
+                self.backend.arch != "cpu" and local_points > SPILL_ABOVE_POINTS))
+        return bool(spill) and self.has_bodies
+
+    def _scratch_rows(self, zeros) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """advance()'s flat scratch arrays (reals, ints, boxes) for a spilled batch; one element
+        each, never read, otherwise."""
+        if not self.spilled:
+            return zeros(1), zeros(1, dtype=torch.int32), zeros(1)
+        b, n_p = self.topology.rest_pos.shape[:2]
+        n_e, n_v = self.topology.edges.shape[1], self.topology.voxels.shape[1]
+        return (zeros(b * len(kernels.SPILL_REALS) * max(2 * n_p, n_e)),
+                zeros(b * len(kernels.SPILL_INTS) * max(4 * n_v, 2 * n_p, n_e), dtype=torch.int32),
+                zeros(b * (n_v + n_v // kernels.CHUNK + 1) * 4))
 
     @property
     def batch_size(self) -> int:
