@@ -86,6 +86,8 @@ CHUNK_BITS = 3
 CHUNK = 1 << CHUNK_BITS  # consecutive surface voxels per box of a scene's broad phase (see contacts())
 PAIR_MARGIN = 0.04  # grid units by which a listed pair's boxes may miss when listed; see build_pair_lists()
 PAIR_SLOTS = 8  # listed candidates per voxel that a thread-local entry has room for; see build_pair_lists()
+PAIR_CODE_SHIFT = 16  # a listed candidate: surface index | pair_code() << PAIR_CODE_SHIFT
+PAIR_INDEX_MASK = (1 << PAIR_CODE_SHIFT) - 1
 CELL_SLACK = 1e-6  # cells; see contacts()
 LIMIT_MARGIN = 1e-5  # relative, on squared lengths; see edge_limits()
 
@@ -463,14 +465,30 @@ def lists_hold(box: tmpl, starts: tmpl, n_move):
 
 
 @ti.func
-def build_pair_lists(box: tmpl, cand: tmpl, starts: tmpl, n_move, n_surf, nv):
+def pair_code(x, y, VP: tmpl, VRC: tmpl, VB: tmpl):
+    """What a listed pair of surface voxels X, Y needs in the contact pass, found once per list:
+    1 | 2 if both are of one body | pair_topology() << 2 (FAR_PAIR cleared outside the robot)."""
+    code = 1
+    if VB[x] == VB[y]:
+        bits = pair_topology(x, y, VP, VRC)
+        if VB[x] != 0:
+            bits &= ~FAR_PAIR
+        code |= 2 | (bits << 2)
+    return code
+
+
+@ti.func
+def build_pair_lists(box: tmpl, cand: tmpl, starts: tmpl, n_move, n_surf, nv, surface: tmpl, VP: tmpl, VRC: tmpl,
+                     VB: tmpl):
     """Each movable surface voxel X's candidates for the substeps to come: the voxels Y > X whose
     boxes meet X's widened by PAIR_MARGIN, in index order, list after list in `cand` (X's from
     starts[1 + ix] to starts[2 + ix]), and every movable box as it is now in its built row. While
     no movable box moves by more than PAIR_MARGIN / 4 on a side (lists_hold), two boxes that meet
     were within PAIR_MARGIN / 2 of each other when listed, so every meeting pair is in its list,
     and the contact pass tests each listed pair's boxes as they are: the same pairs in the same
-    order as a scan in every substep, so the same bits. Lists that would outgrow the room
+    order as a scan in every substep, so the same bits. Each listed candidate carries its
+    pair_code() (above its index, PAIR_CODE_SHIFT), which the contact pass would otherwise find for
+    every touching pair in every substep. Lists that would outgrow the room
     (PAIR_SLOTS per voxel) are not built (starts[0] = 2), and every substep of the call scans.
     Reads the chunks' boxes of this substep (scene_broad_phase)."""
     room = list_room(cand, starts)
@@ -488,13 +506,18 @@ def build_pair_lists(box: tmpl, cand: tmpl, starts: tmpl, n_move, n_surf, nv):
             else:
                 x_lo = ti.Vector([box[ix, 0], box[ix, 1]]) - widen
                 x_hi = ti.Vector([box[ix, 2], box[ix, 3]]) + widen
-                total += chunk_candidates(box, cand, total, ix, n_surf, nv, x_lo, x_hi)
+                found = chunk_candidates(box, cand, total, ix, n_surf, nv, x_lo, x_hi)
+                x = surface[ix]
+                for k in range(total, total + found):
+                    cand[k] |= pair_code(x, surface[cand[k]], VP, VRC, VB) << PAIR_CODE_SHIFT
+                total += found
     starts[1 + n_move] = total
     starts[0] = state
 
 
 @ti.func
-def scene_broad_phase(box: tmpl, cand: tmpl, starts: tmpl, n_move, n_surf, nv, listed: tmpl):
+def scene_broad_phase(box: tmpl, cand: tmpl, starts: tmpl, n_move, n_surf, nv, listed: tmpl, surface: tmpl,
+                      VP: tmpl, VRC: tmpl, VB: tmpl):
     """A scene's broad phase at the start of a substep's contact pass: with `listed` (thread-local
     entries) the pair lists, rebuilt when they no longer hold; otherwise, or where they outgrew
     their room, the movable chunks' boxes for a scan per voxel (scene_candidates)."""
@@ -507,7 +530,7 @@ def scene_broad_phase(box: tmpl, cand: tmpl, starts: tmpl, n_move, n_surf, nv, l
         chunk_boxes(box, nv, 0, (n_move + CHUNK - 1) // CHUNK, n_surf)
     if ti.static(listed):
         if rebuild:
-            build_pair_lists(box, cand, starts, n_move, n_surf, nv)
+            build_pair_lists(box, cand, starts, n_move, n_surf, nv, surface, VP, VRC, VB)
 
 
 @ti.func
@@ -549,8 +572,9 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
     in the same order as Walker-v0's).
 
     With `scene` set the entry holds several bodies (VB: each voxel's body). A touching pair within
-    one body counts twice, as the robot's own pairs do (its shared corners found on the spot,
-    pair_bits is not used); a pair of two bodies once each way, as a body and the terrain; only the
+    one body counts twice, as the robot's own pairs do (its shared corners, pair_code(), found when
+    its pair list is built, or on the spot where the candidates come from a scan; pair_bits is not
+    used); a pair of two bodies once each way, as a body and the terrain; only the
     robot's own pairs count for the instability check. The first `n_move` surface voxels have a
     corner that can move; the others are pinned by fixed voxels (all four corners fixed), and a
     pair of two pinned voxels moves nothing, so X runs over the first n_move only. A scene's broad
@@ -565,7 +589,7 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
             C[j] = 0.0
     surface_boxes(P, box, surface, 0, n_move, VP)  # the pinned voxels' boxes never change (pinned_boxes)
     if ti.static(scene):
-        scene_broad_phase(box, cand, starts, n_move, n_surf, nv, listed)
+        scene_broad_phase(box, cand, starts, n_move, n_surf, nv, listed, surface, VP, VRC, VB)
     overlaps = 0
     k = 0  # pair index, in the loops' order (outside a scene, where X runs over them all)
     for ix in range(x_from, x_to):
@@ -589,10 +613,13 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
             end_it = n_cand + n_terrain
         for it in range(first_it, end_it):
             iy = it
+            code = 0  # a listed pair's pair_code(); 0: found here
             if ti.static(scene):
                 iy = n_surf + it - n_cand
                 if it < n_cand:
-                    iy = cand[c_from + it]
+                    listed_y = cand[c_from + it]
+                    iy = listed_y & PAIR_INDEX_MASK
+                    code = listed_y >> PAIR_CODE_SHIFT
             touching = False
             times = 1
             shared_x = 0
@@ -604,12 +631,11 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
                     touching = True
                     bits = 0
                     if ti.static(scene):
-                        y = surface[iy]
-                        if VB[x] == VB[y]:
+                        if code == 0:
+                            code = pair_code(x, surface[iy], VP, VRC, VB)
+                        if code & 2:
                             times = 2
-                            bits = pair_topology(x, y, VP, VRC)
-                            if VB[x] != 0:
-                                bits &= ~FAR_PAIR
+                            bits = code >> 2
                     else:
                         times = 2  # EvoGym visits both (X, Y) and (Y, X); each runs R both ways
                         bits = pair_bits[k]
