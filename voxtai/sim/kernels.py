@@ -90,6 +90,8 @@ PAIR_CODE_SHIFT = 16  # a listed candidate: surface index | pair_code() << PAIR_
 PAIR_INDEX_MASK = (1 << PAIR_CODE_SHIFT) - 1
 CELL_SLACK = 1e-6  # cells; see contacts()
 LIMIT_MARGIN = 1e-5  # relative, on squared lengths; see edge_limits()
+MAX_RANGES = 8  # runs of point indices a thread-local scene integrates; see integrated_ranges()
+RANGE_GAP = 8  # points not integrated that a run may take in to stay one run
 
 # Rows of the point state; robot status and metric columns.
 POS, VEL, VEL_TRUE, POS_LAST = range(4)
@@ -160,6 +162,50 @@ def coordinate(L: tmpl, k, listed: tmpl):
     if ti.static(listed):
         j = 2 * L[k >> 1] + (k & 1)
     return j
+
+
+@ti.func
+def integrated_ranges(ranges: tmpl, L: tmpl, n_int):
+    """The integrated points L[0] < ... < L[n_int - 1] as at most MAX_RANGES runs of consecutive
+    indices (ranges[0] runs, run r from ranges[1 + 2r] to ranges[2 + 2r]), so that a thread-local
+    entry's point loops run over contiguous coordinates, which vectorise. A run takes in gaps of up
+    to RANGE_GAP points, and the last run whatever follows it: integrating a fixed point deeper in
+    gives the bits of leaving it (mesh.integrated_points), so only the time differs."""
+    count = 0
+    hi = 0
+    for k in range(n_int):
+        i = L[k]
+        if count == 0 or (i - hi > RANGE_GAP and count < MAX_RANGES):
+            ranges[1 + 2 * count] = i
+            count += 1
+        hi = i + 1
+        ranges[2 * count] = hi
+    ranges[0] = count
+
+
+def ranged(ranges) -> bool:
+    """Whether the point loops run over integrated_ranges() (a thread-local scene's `ranges`)."""
+    return ranges is not None and ranges.n > 1
+
+
+@ti.func
+def range_count(ranges: tmpl):
+    """How many runs of coordinates the point loops take (coordinate_span): integrated_ranges()'
+    count in a thread-local scene (ranged), else one."""
+    count = 1
+    if ti.static(ranged(ranges)):
+        count = ranges[0]
+    return count
+
+
+@ti.func
+def coordinate_span(ranges: tmpl, r, n_int):
+    """Run r's coordinates k_lo ... k_hi - 1 as coordinate() reads them: the r-th of
+    integrated_ranges(), or (not ranged) all 2 n_int at once."""
+    lo, hi = 0, 2 * n_int
+    if ti.static(ranged(ranges)):
+        lo, hi = 2 * ranges[1 + 2 * r], 2 * ranges[2 + 2 * r]
+    return lo, hi
 
 
 @ti.func
@@ -762,7 +808,7 @@ def scatter_groups(F: tmpl, SX: tmpl, SY: tmpl, ne, E: tmpl, sign: ti.template()
 
 @ti.func
 def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne, EA: tmpl, EB: tmpl,
-                 EK: tmpl, rest: tmpl, goal: tmpl, first, L: tmpl, n_int, listed: tmpl):
+                 EK: tmpl, rest: tmpl, goal: tmpl, first, L: tmpl, n_int, listed: tmpl, ranges: tmpl):
     """F(stage P, stage V) in EvoGym's order: springs (every edge's first end, then every
     edge's second end), drag, gravity, contacts, the y<0 plane.
 
@@ -800,20 +846,24 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
         ib = EB[e]
         F[2 * ib] += SX[e]
         F[2 * ib + 1] += SY[e]
-    for k in range(2 * n_int):
-        j = coordinate(L, k, listed)
-        f = F[j] + SV[j] * (-DRAG)
-        if j % 2 == 1:
-            f += 1.0 * (-GRAVITY)
-        F[j] = f + C[j]
-    for k in range(n_int):  # the y < 0 plane beyond the track (its tanh would stop the loop above vectorising)
-        i = k
-        if ti.static(listed):
-            i = L[k]
-        if SP[2 * i + 1] < 0:
-            normal = SP[2 * i + 1] * (-K_GROUND_PLANE)
-            F[2 * i + 1] += normal
-            F[2 * i] += -2.0 * (normal * fmath.tanh((SV[2 * i] * normal) * 0.2))
+    for r in range(range_count(ranges)):
+        k_lo, k_hi = coordinate_span(ranges, r, n_int)
+        for k in range(k_lo, k_hi):
+            j = coordinate(L, k, listed)
+            f = F[j] + SV[j] * (-DRAG)
+            if j % 2 == 1:
+                f += 1.0 * (-GRAVITY)
+            F[j] = f + C[j]
+    for r in range(range_count(ranges)):
+        k_lo, k_hi = coordinate_span(ranges, r, n_int)
+        for k in range(k_lo // 2, k_hi // 2):  # the y < 0 plane beyond the track (its tanh would stop the loop above vectorising)
+            i = k
+            if ti.static(listed):
+                i = L[k]
+            if SP[2 * i + 1] < 0:
+                normal = SP[2 * i + 1] * (-K_GROUND_PLANE)
+                F[2 * i + 1] += normal
+                F[2 * i] += -2.0 * (normal * fmath.tanh((SV[2 * i] * normal) * 0.2))
 
 
 @ti.func
@@ -944,8 +994,8 @@ def spilled_arrays(b, edges, voxels, edge_params, reals, real_row, ints, int_row
                 EntryView(edge_params, (b,), (1,)), EntryView(voxels, (b,), shift=VOX_POINTS),
                 EntryView(voxels, (b,), shift=VOX_FLAGS), EntryView(voxels, (b,), shift=VOX_INFO),
                 EntryView(voxels, (b,), (VOX_BODY,)))
-    return topology + tuple(scratch[name] for name in LOCAL_ORDER) + (FlatView(box, b * box_row, 4),
-                                                                        scratch["carry"])  # starts: unused (not listed)
+    return topology + tuple(scratch[name] for name in LOCAL_ORDER) + (
+        FlatView(box, b * box_row, 4), scratch["carry"], None)  # starts: unused (not listed); every point in L
 
 
 # advance_entry()'s working arrays after the topology (EA, EB, EK, EL0, VP, VF, VRC, VB).
@@ -1031,13 +1081,15 @@ def advance(n_steps: ti.i32, first: ti.i32, parts: ti.template(), part: ti.i32, 
                 EX = ti.Vector.zero(float, max_edges)  # per-edge spring force or limit correction
                 EY = ti.Vector.zero(float, max_edges)
                 # voxel boxes; in a scene then chunk boxes and the boxes the pair lists were built on
+                # a scene's integrated_ranges(); one element (unused) where every point is integrated
+                ranges = ti.Vector.zero(ti.i32, 1 + 2 * MAX_RANGES if ti.static(scene) else 1)
                 box_local = ti.Matrix.zero(float, max_voxels + (max_voxels // CHUNK + 1 + max_voxels if ti.static(scene)
                                                                 else 0), 4)
                 advance_entry(b, n_steps, first, parts, part, substeps, walker, scene, False, actions, state, status,
                               metrics, counts, edges, edge_params, voxels, ter_geom, ter_flags, ter_cells,
                               *ti.static((EntryView(points, (b,)),)), EA, EB, EK, EL0, VP, VF, VRC, VB, rigid, surface,
                               LO2, HI2, hits, FX, pair_bits, cand, carry, P, V, U, Q, P0, V0, SP, SV, AP, AV, F, C, goal,
-                              rest, EX, EY, box_local, starts)
+                              rest, EX, EY, box_local, starts, ranges)
 
 
 @ti.func
@@ -1047,7 +1099,7 @@ def advance_entry(b, n_steps, first, parts: tmpl, part, substeps: tmpl, walker: 
                   EB: tmpl, EK: tmpl, EL0: tmpl, VP: tmpl, VF: tmpl, VRC: tmpl, VB: tmpl, rigid: tmpl, surface: tmpl,
                   LO2: tmpl, HI2: tmpl, hits: tmpl, FX: tmpl, pair_bits: tmpl, cand: tmpl, carry: tmpl, P: tmpl,
                   V: tmpl, U: tmpl, Q: tmpl, P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl, AV: tmpl, F: tmpl,
-                  C: tmpl, goal: tmpl, rest: tmpl, EX: tmpl, EY: tmpl, box: tmpl, starts: tmpl):
+                  C: tmpl, goal: tmpl, rest: tmpl, EX: tmpl, EY: tmpl, box: tmpl, starts: tmpl, ranges: tmpl):
     """Entry b's n_steps env steps (advance()), on its arrays, thread-local or `spilled` views.
 
     With `walker` set the terrain is Walker-v0's ground and the kernel ends an episode at its goal;
@@ -1065,13 +1117,16 @@ def advance_entry(b, n_steps, first, parts: tmpl, part, substeps: tmpl, walker: 
     bodies: SCENE_PARTS) cuts each substep into that many launches, of which this is `part`; 0:
     whole substeps."""
     n, ne, nv, n_robot = counts[b, 0], counts[b, 6], counts[b, 2], counts[b, 4]  # ne: the live edges (batch.pack)
-    # Spilled worlds integrate their moving points and the fixed points beside them only (L, the
-    # first n_int of Topology.points); a fixed point deeper in keeps its position, velocities 0.
-    n_int = counts[b, 7] if ti.static(spilled) else n
+    # A world with other bodies integrates its moving points and the fixed points beside them only
+    # (L, the first n_int of Topology.points; on thread-local arrays as the runs of `ranges`); a
+    # fixed point deeper in keeps its position, velocities 0.
+    n_int = counts[b, 7] if ti.static(spilled or scene) else n
     n_surf, n_move, n_rigid, n_robot_surf = load_entry(b, n, ne, nv, scene, spilled, edges, edge_params, voxels, EA,
                                                        EB, EK, EL0, VP, VF, VRC, VB, rigid, surface, LO2, HI2, FX,
                                                        pair_bits)
-    load_state(b, n, spilled, state, P, V, U, Q, SP, part == 0)
+    load_state(b, n, ti.static(spilled or scene), state, P, V, U, Q, SP, part == 0)
+    if ti.static(ranged(ranges)):
+        integrated_ranges(ranges, L, n_int)
     if ti.static(scene):
         pinned_boxes(P, box, surface, n_move, n_surf, nv, VP)
     actuator_goals(b, ne, actions, edges, EL0, goal)
@@ -1102,13 +1157,15 @@ def advance_entry(b, n_steps, first, parts: tmpl, part, substeps: tmpl, walker: 
                         carry[0] = overlaps
                     if stage_to > stage_from:
                         integrate(P, V, P0, V0, SP, SV, AP, AV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, L, n_int,
-                                  scene, spilled, FX, stage_from, stage_to)
+                                  scene, spilled, FX, stage_from, stage_to, ranges)
                     if limits:
                         edge_limits(P, EX, EY, hits, ne, EA, EB, EL0, LO2, HI2, rigid, n_rigid, scene, FX)
-                        for k in range(2 * n_int):
-                            j = coordinate(L, k, spilled)
-                            U[j] = (P[j] - Q[j]) / DT
-                            Q[j] = P[j]
+                        for r in range(range_count(ranges)):
+                            k_lo, k_hi = coordinate_span(ranges, r, n_int)
+                            for k in range(k_lo, k_hi):
+                                j = coordinate(L, k, spilled)
+                                U[j] = (P[j] - Q[j]) / DT
+                                Q[j] = P[j]
                         unstable = overlaps > n_robot_surf
             last = True
             if ti.static(parts):
@@ -1176,9 +1233,10 @@ def load_entry(b, n, ne, nv, scene: tmpl, spilled: tmpl, edges: tmpl, edge_param
 
 
 @ti.func
-def load_state(b, n, spilled: tmpl, state: tmpl, P: tmpl, V: tmpl, U: tmpl, Q: tmpl, SP: tmpl, starts_substep):
+def load_state(b, n, partial: tmpl, state: tmpl, P: tmpl, V: tmpl, U: tmpl, Q: tmpl, SP: tmpl, starts_substep):
     """Entry b's point state into the working arrays where a launch starts a substep (one that
-    goes on with it, a Vulkan part, finds them in its scratch rows)."""
+    goes on with it, a Vulkan part, finds them in its scratch rows). `partial`: some points are
+    not integrated (a scene), and their stage positions stay at P."""
     if starts_substep:
         for i in range(n):
             for k in ti.static(range(2)):
@@ -1186,7 +1244,7 @@ def load_state(b, n, spilled: tmpl, state: tmpl, P: tmpl, V: tmpl, U: tmpl, Q: t
                 V[2 * i + k] = state[VEL, b, i, k]
                 U[2 * i + k] = state[VEL_TRUE, b, i, k]
                 Q[2 * i + k] = state[POS_LAST, b, i, k]
-        if ti.static(spilled):  # the points that are not integrated keep their stage positions at P
+        if ti.static(partial):
             for j in range(2 * n):
                 SP[j] = P[j]
 
@@ -1211,50 +1269,56 @@ def actuator_goals(b, ne, actions: tmpl, edges: tmpl, EL0: tmpl, goal: tmpl):
 @ti.func
 def integrate(P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl, AV: tmpl, F: tmpl, C: tmpl,
               EX: tmpl, EY: tmpl, n, ne, EA: tmpl, EB: tmpl, EK: tmpl, rest: tmpl, goal: tmpl, L: tmpl, n_int,
-              scene: tmpl, listed: tmpl, FX: tmpl, stage_from, stage_to):
+              scene: tmpl, listed: tmpl, FX: tmpl, stage_from, stage_to, ranges: tmpl):
     """RK4 stages stage_from ... stage_to - 1 of a substep of the integrated points (spec §3.4;
     all four on the CPU), contacts C held through them; the last stage updates P and V, in a
     `scene` with the update of fixed points zeroed, as EvoGym's is."""
     if stage_from == 0:
-        for k in range(2 * n_int):
-            j = coordinate(L, k, listed)
-            P0[j] = P[j]
-            V0[j] = V[j]
-            SP[j] = P[j]
-            SV[j] = V[j]
+        for r in range(range_count(ranges)):
+            k_lo, k_hi = coordinate_span(ranges, r, n_int)
+            for k in range(k_lo, k_hi):
+                j = coordinate(L, k, listed)
+                P0[j] = P[j]
+                V0[j] = V[j]
+                SP[j] = P[j]
+                SV[j] = V[j]
     for stage in range(stage_from, stage_to):  # a runtime loop keeps one copy of the forces
-        stage_forces(SP, SV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, stage == 0, L, n_int, listed)
+        stage_forces(SP, SV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, stage == 0, L, n_int, listed, ranges)
         half = 0.5
         if stage == 2:
             half = 1.0
         weight = 2.0
         if stage == 0 or stage == 3:
             weight = 1.0
-        for k in range(2 * n_int):
-            j = coordinate(L, k, listed)
-            kp = SV[j] * DT
-            kv = F[j] / 1.0 * DT
-            # Stage 0 starts the sums (0 + 1 * k would turn -0.0 into 0.0).
-            AP[j] = ti.select(stage == 0, kp, AP[j] + weight * kp)
-            AV[j] = ti.select(stage == 0, kv, AV[j] + weight * kv)
-            SP[j] = P0[j] + kp * half
-            SV[j] = V0[j] + kv * half
+        for r in range(range_count(ranges)):
+            k_lo, k_hi = coordinate_span(ranges, r, n_int)
+            for k in range(k_lo, k_hi):
+                j = coordinate(L, k, listed)
+                kp = SV[j] * DT
+                kv = F[j] / 1.0 * DT
+                # Stage 0 starts the sums (0 + 1 * k would turn -0.0 into 0.0).
+                AP[j] = ti.select(stage == 0, kp, AP[j] + weight * kp)
+                AV[j] = ti.select(stage == 0, kv, AV[j] + weight * kv)
+                SP[j] = P0[j] + kp * half
+                SV[j] = V0[j] + kv * half
     if stage_to == 4:
-        update_points(P, V, P0, V0, AP, AV, L, n_int, scene, listed, FX)
+        update_points(P, V, P0, V0, AP, AV, L, n_int, scene, listed, FX, ranges)
 
 
 @ti.func
 def update_points(P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, AP: tmpl, AV: tmpl, L: tmpl, n_int, scene: tmpl,
-                  listed: tmpl, FX: tmpl):
+                  listed: tmpl, FX: tmpl, ranges: tmpl):
     """The substep's RK4 update of the integrated points from their sums of stages AP, AV."""
-    for k in range(2 * n_int):
-        j = coordinate(L, k, listed)
-        if ti.static(scene):
-            P[j] = P0[j] + ti.select(FX[j] == 1, 0.0, AP[j] / 6.0)
-            V[j] = V0[j] + ti.select(FX[j] == 1, 0.0, AV[j] / 6.0)
-        else:
-            P[j] = P0[j] + AP[j] / 6.0
-            V[j] = V0[j] + AV[j] / 6.0
+    for r in range(range_count(ranges)):
+        k_lo, k_hi = coordinate_span(ranges, r, n_int)
+        for k in range(k_lo, k_hi):
+            j = coordinate(L, k, listed)
+            if ti.static(scene):
+                P[j] = P0[j] + ti.select(FX[j] == 1, 0.0, AP[j] / 6.0)
+                V[j] = V0[j] + ti.select(FX[j] == 1, 0.0, AV[j] / 6.0)
+            else:
+                P[j] = P0[j] + AP[j] / 6.0
+                V[j] = V0[j] + AV[j] / 6.0
 
 
 @ti.func
