@@ -63,7 +63,8 @@ def spring_loop(variant: ti.template(), reps: ti.i32, ends: arr, k: arr, rest: a
             else:
                 e_from = 0
                 if ti.static(variant == 0):  # the kernel's loop: groups, then the last few edges one by one
-                    e_from = spring_groups(P, SX, SY, ne, EA, EB, EK, R, G, False, ti.static(spring_width()))
+                    e_from = spring_groups(P, SX, SY, ne, EA, EB, EK, R, G, False, ti.static(spring_width()), SX,
+                                           False)
                 for e in range(e_from, ne):
                     ia, ib = EA[e], EB[e]
                     ux, uy = P[2 * ia] - P[2 * ib], P[2 * ia + 1] - P[2 * ib + 1]
@@ -97,7 +98,7 @@ def spilled_spring_loop(reps: ti.i32, ne: ti.i32, row: ti.i32, reals: arr, ints:
         for r in range(reps):
             rows = ti.static(spilled_views(reals, ints, row))
             spring_groups(rows[0], rows[1], rows[2], ne, rows[3], rows[4], rows[5], rows[6], rows[7], r % 4 == 0,
-                          ti.static(spring_width()))
+                          ti.static(spring_width()), rows[1], False)
             reals[0] += reals[row + r % ne] * 1e-30  # keeps every repetition live
 
 

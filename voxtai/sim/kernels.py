@@ -745,27 +745,29 @@ def spring_scale(d, rest, k):
 
 @ti.func
 def spring_groups(SP: tmpl, SX: tmpl, SY: tmpl, ne, EA: tmpl, EB: tmpl, EK: tmpl, rest: tmpl, goal: tmpl, first,
-                  width: ti.template()):
+                  width: ti.template(), F: tmpl, fused: ti.template()):
     """stage_forces' spring loop, `width` edges at a time: every read of a group, then its
     arithmetic as vector operations, then its writes. On the CPU a group's square roots and
     divisions are packed (a scalar loop is bound by them: a square root and a division per edge
     and stage, which bit-identity keeps); on global rows LLVM can moreover not tell a write from
     the rows it reads, and per edge it reloaded every row's address and shape after each write.
-    Lane by lane the arithmetic is the scalar loop's. Returns the first edge not done (the rest:
-    stage_forces' own loop)."""
+    Lane by lane the arithmetic is the scalar loop's. With `fused` each group's forces are also
+    added to their first ends' F, lane by lane in edge order (stage_forces' first scatter).
+    Returns the first edge not done (the rest: stage_forces' own loop)."""
     groups = ne // width
     for g in range(groups):
         e0 = g * width
         ux = ti.Vector.zero(float, width)
         uy = ti.Vector.zero(float, width)
+        ia = ti.Vector.zero(ti.i32, width)
         gl = ti.Vector.zero(float, width)
         rs = ti.Vector.zero(float, width)
         ks = ti.Vector.zero(float, width)
         for k in ti.static(range(width)):
-            ia = EA[e0 + k]
+            ia[k] = EA[e0 + k]
             ib = EB[e0 + k]
-            ux[k] = SP[2 * ia] - SP[2 * ib]
-            uy[k] = SP[2 * ia + 1] - SP[2 * ib + 1]
+            ux[k] = SP[2 * ia[k]] - SP[2 * ib]
+            uy[k] = SP[2 * ia[k] + 1] - SP[2 * ib + 1]
             gl[k] = goal[e0 + k]
             rs[k] = rest[e0 + k]
             ks[k] = EK[e0 + k]
@@ -778,6 +780,10 @@ def spring_groups(SP: tmpl, SX: tmpl, SY: tmpl, ne, EA: tmpl, EB: tmpl, EK: tmpl
             rest[e0 + k] = r[k]
             SX[e0 + k] = fx[k]
             SY[e0 + k] = fy[k]
+        if ti.static(fused):
+            for k in ti.static(range(width)):
+                F[2 * ia[k]] += -fx[k]
+                F[2 * ia[k] + 1] += -fy[k]
     return groups * width
 
 
@@ -812,16 +818,22 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
     """F(stage P, stage V) in EvoGym's order: springs (every edge's first end, then every
     edge's second end), drag, gravity, contacts, the y<0 plane.
 
-    The spring loop has no scatter and writes its x and y parts to separate arrays (SX, SY); on
-    the CPU, and on the global rows of a spilled entry (`listed`), spring_groups() does the edges
-    a vector at a time and the loop below the last few; the scatters that follow keep the order
-    (on global rows scatter_groups(), reads before writes). In the first RK4 stage the stage
+    The spring loop writes its x and y parts to separate arrays (SX, SY); on the CPU, and on the
+    global rows of a spilled entry (`listed`), spring_groups() does the edges a vector at a time
+    and the loop below the last few. On thread-local arrays the loop also adds each spring's force
+    to its first end (the first scatter, in edge order, F zeroed before), which saves that
+    scatter's reads; the second ends' scatter follows. On global rows both scatters follow the
+    loop (scatter_groups(), reads before writes). In the first RK4 stage the stage
     positions are the substep's positions, so the same edge lengths also move the rest lengths
     towards the actuator goals (spec §3.3) before the springs use them. F is complete for the
     n_int integrated points (coordinate()); the others' is never read."""
+    fused = ti.static(not listed)  # the first scatter in the spring loop
+    if ti.static(fused):
+        for j in range(2 * n):
+            F[j] = 0.0
     e_from = 0
     if ti.static(listed or spring_width() == SPRING_LANES):
-        e_from = spring_groups(SP, SX, SY, ne, EA, EB, EK, rest, goal, first, ti.static(spring_width()))
+        e_from = spring_groups(SP, SX, SY, ne, EA, EB, EK, rest, goal, first, ti.static(spring_width()), F, fused)
     for e in range(e_from, ne):
         u = point(SP, EA[e]) - point(SP, EB[e])
         d = length(u)
@@ -830,15 +842,19 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
         su = spring_scale(d, rest[e], EK[e]) * u
         SX[e] = su[0]
         SY[e] = su[1]
-    for j in range(2 * n):
-        F[j] = 0.0
-    e_from = 0
-    if ti.static(listed):
-        e_from = scatter_groups(F, SX, SY, ne, EA, -1.0)
-    for e in range(e_from, ne):
-        ia = EA[e]
-        F[2 * ia] += -SX[e]
-        F[2 * ia + 1] += -SY[e]
+        if ti.static(fused):
+            F[2 * EA[e]] += -su[0]
+            F[2 * EA[e] + 1] += -su[1]
+    if ti.static(not fused):
+        for j in range(2 * n):
+            F[j] = 0.0
+        e_from = 0
+        if ti.static(listed):
+            e_from = scatter_groups(F, SX, SY, ne, EA, -1.0)
+        for e in range(e_from, ne):
+            ia = EA[e]
+            F[2 * ia] += -SX[e]
+            F[2 * ia + 1] += -SY[e]
     e_from = 0
     if ti.static(listed):
         e_from = scatter_groups(F, SX, SY, ne, EB, 1.0)
