@@ -867,7 +867,7 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
         for k in range(k_lo, k_hi):
             j = coordinate(L, k, listed)
             f = F[j] + SV[j] * (-DRAG)
-            if j % 2 == 1:
+            if j & 1 == 1:  # (j % 2 pays for floor semantics on every coordinate)
                 f += 1.0 * (-GRAVITY)
             F[j] = f + C[j]
     for r in range(range_count(ranges)):
