@@ -512,8 +512,9 @@ def lists_hold(box: tmpl, starts: tmpl, n_move):
 
 @ti.func
 def pair_code(x, y, VP: tmpl, VRC: tmpl, VB: tmpl):
-    """What a listed pair of surface voxels X, Y needs in the contact pass, found once per list:
-    1 | 2 if both are of one body | pair_topology() << 2 (FAR_PAIR cleared outside the robot)."""
+    """What a pair of surface voxels X, Y needs in the contact pass, found once per pair list (on
+    the spot for a scan's candidates): 1 | 2 if both are of one body | pair_topology() << 2
+    (FAR_PAIR cleared outside the robot)."""
     code = 1
     if VB[x] == VB[y]:
         bits = pair_topology(x, y, VP, VRC)
@@ -821,16 +822,15 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
     The spring loop writes its x and y parts to separate arrays (SX, SY); on the CPU, and on the
     global rows of a spilled entry (`listed`), spring_groups() does the edges a vector at a time
     and the loop below the last few. On thread-local arrays the loop also adds each spring's force
-    to its first end (the first scatter, in edge order, F zeroed before), which saves that
+    to its first end (the first scatter, in edge order), which saves that
     scatter's reads; the second ends' scatter follows. On global rows both scatters follow the
     loop (scatter_groups(), reads before writes). In the first RK4 stage the stage
     positions are the substep's positions, so the same edge lengths also move the rest lengths
     towards the actuator goals (spec §3.3) before the springs use them. F is complete for the
     n_int integrated points (coordinate()); the others' is never read."""
     fused = ti.static(not listed)  # the first scatter in the spring loop
-    if ti.static(fused):
-        for j in range(2 * n):
-            F[j] = 0.0
+    for j in range(2 * n):
+        F[j] = 0.0
     e_from = 0
     if ti.static(listed or spring_width() == SPRING_LANES):
         e_from = spring_groups(SP, SX, SY, ne, EA, EB, EK, rest, goal, first, ti.static(spring_width()), F, fused)
@@ -846,11 +846,7 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
             F[2 * EA[e]] += -su[0]
             F[2 * EA[e] + 1] += -su[1]
     if ti.static(not fused):
-        for j in range(2 * n):
-            F[j] = 0.0
-        e_from = 0
-        if ti.static(listed):
-            e_from = scatter_groups(F, SX, SY, ne, EA, -1.0)
+        e_from = scatter_groups(F, SX, SY, ne, EA, -1.0)
         for e in range(e_from, ne):
             ia = EA[e]
             F[2 * ia] += -SX[e]
@@ -1096,9 +1092,9 @@ def advance(n_steps: ti.i32, first: ti.i32, parts: ti.template(), part: ti.i32, 
                 rest = ti.Vector.zero(float, max_edges)
                 EX = ti.Vector.zero(float, max_edges)  # per-edge spring force or limit correction
                 EY = ti.Vector.zero(float, max_edges)
-                # voxel boxes; in a scene then chunk boxes and the boxes the pair lists were built on
                 # a scene's integrated_ranges(); one element (unused) where every point is integrated
                 ranges = ti.Vector.zero(ti.i32, 1 + 2 * MAX_RANGES if ti.static(scene) else 1)
+                # voxel boxes; in a scene then chunk boxes and the boxes the pair lists were built on
                 box_local = ti.Matrix.zero(float, max_voxels + (max_voxels // CHUNK + 1 + max_voxels if ti.static(scene)
                                                                 else 0), 4)
                 advance_entry(b, n_steps, first, parts, part, substeps, walker, scene, False, actions, state, status,
