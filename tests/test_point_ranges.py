@@ -50,7 +50,7 @@ def test_runs_hold_every_integrated_point_and_little_else(points):
     assert all(lo < hi for lo, hi in runs) and all(a[1] < b[0] for a, b in zip(runs, runs[1:]))
     covered = np.concatenate([np.arange(lo, hi) for lo, hi in runs])
     assert np.isin(points, covered).all()
-    assert runs[0][0] == points[0] and runs[-1][1] == points[-1] + 1
+    assert runs[0][0] == 0 and runs[-1][1] == points[-1] + 1  # the first from point 0: a scene's robot
     if len(runs) < kernels.MAX_RANGES:  # no cap reached: every gap taken in is short, every gap left long
         starts = {lo for lo, _ in runs}
         taken = [g for g, p in zip(np.diff(points) - 1, points[1:]) if p not in starts]

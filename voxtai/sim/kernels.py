@@ -176,7 +176,7 @@ def integrated_ranges(ranges: tmpl, L: tmpl, n_int):
     for k in range(n_int):
         i = L[k]
         if count == 0 or (i - hi > RANGE_GAP and count < MAX_RANGES):
-            ranges[1 + 2 * count] = i
+            ranges[1 + 2 * count] = ti.select(count == 0, 0, i)  # the first from point 0 (the robot's)
             count += 1
         hi = i + 1
         ranges[2 * count] = hi
@@ -206,6 +206,48 @@ def coordinate_span(ranges: tmpl, r, n_int):
     if ti.static(ranged(ranges)):
         lo, hi = 2 * ranges[1 + 2 * r], 2 * ranges[2 + 2 * r]
     return lo, hi
+
+
+@ti.func
+def lanes(A: tmpl, j, w: ti.template()):
+    """A[j] ... A[j + w - 1] as one vector."""
+    v = ti.Vector.zero(float, w)
+    for k in ti.static(range(w)):
+        v[k] = A[j + k]
+    return v
+
+
+@ti.func
+def set_lanes(A: tmpl, j, v):
+    for k in ti.static(range(v.n)):
+        A[j + k] = v[k]
+
+
+def point_width(listed) -> int:
+    """Coordinates per group of the point loops (over_coordinates): on the CPU's contiguous
+    thread-local arrays a vector of SPRING_LANES; elsewhere (listed points, GPUs) one."""
+    return SPRING_LANES if not listed and spring_width() == SPRING_LANES else 1
+
+
+@ti.func
+def over_coordinates(ranges: tmpl, L: tmpl, n_int, listed: tmpl, body: ti.template(), args: ti.template()):
+    """body(j, w, *args) on the integrated coordinates, w of them from j. On the CPU's thread-local
+    arrays the first run (from coordinate 0: the robot's points come first) goes in groups of
+    point_width(), indexed from the loop's own counter so that LLVM sees their lanes contiguous
+    (its vectoriser took the coordinate loop two at a time, with the RK4 stage's branches inside);
+    the bodies are elementwise, so a group's lanes compute what the coordinate loop did. The rest
+    of the first run, and the other runs of coordinate_span(), go one coordinate at a time."""
+    k_from = 0
+    if ti.static(point_width(listed) > 1):
+        w = ti.static(point_width(listed))
+        lo, hi = coordinate_span(ranges, 0, n_int)  # lo == 0 (integrated_ranges)
+        for g in range(hi // w):
+            body(g * w, w, *args)
+        k_from = hi // w * w
+    for r in range(range_count(ranges)):
+        k_lo, k_hi = coordinate_span(ranges, r, n_int)
+        for k in range(ti.max(k_lo, k_from), k_hi):
+            body(coordinate(L, k, listed), 1, *args)
 
 
 @ti.func
@@ -814,6 +856,15 @@ def scatter_groups(F: tmpl, SX: tmpl, SY: tmpl, ne, E: tmpl, sign: ti.template()
 
 
 @ti.func
+def force_sum(j, w: ti.template(), F: tmpl, SV: tmpl, C: tmpl):
+    """F of coordinates j ... j + w - 1: springs, drag, gravity on the y coordinates, contacts."""
+    f = lanes(F, j, w) + lanes(SV, j, w) * (-DRAG)
+    odd = ti.Vector([(j + k) & 1 for k in ti.static(range(w))])  # (j % 2 pays for floor semantics)
+    f = ti.select(odd == 1, f + 1.0 * (-GRAVITY), f)
+    set_lanes(F, j, f + lanes(C, j, w))
+
+
+@ti.func
 def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne, EA: tmpl, EB: tmpl,
                  EK: tmpl, rest: tmpl, goal: tmpl, first, L: tmpl, n_int, listed: tmpl, ranges: tmpl):
     """F(stage P, stage V) in EvoGym's order: springs (every edge's first end, then every
@@ -858,14 +909,7 @@ def stage_forces(SP: tmpl, SV: tmpl, F: tmpl, C: tmpl, SX: tmpl, SY: tmpl, n, ne
         ib = EB[e]
         F[2 * ib] += SX[e]
         F[2 * ib + 1] += SY[e]
-    for r in range(range_count(ranges)):
-        k_lo, k_hi = coordinate_span(ranges, r, n_int)
-        for k in range(k_lo, k_hi):
-            j = coordinate(L, k, listed)
-            f = F[j] + SV[j] * (-DRAG)
-            if j & 1 == 1:  # (j % 2 pays for floor semantics on every coordinate)
-                f += 1.0 * (-GRAVITY)
-            F[j] = f + C[j]
+    over_coordinates(ranges, L, n_int, listed, force_sum, (F, SV, C))
     for r in range(range_count(ranges)):
         k_lo, k_hi = coordinate_span(ranges, r, n_int)
         for k in range(k_lo // 2, k_hi // 2):  # the y < 0 plane beyond the track (its tanh would stop the loop above vectorising)
@@ -894,6 +938,31 @@ def limit_correction(P: tmpl, ia, ib, l0, lo: ti.template(), hi: ti.template(), 
 
 
 @ti.func
+def limit_candidate_groups(P: tmpl, hits: tmpl, ne, EA: tmpl, EB: tmpl, lo2: tmpl, hi2: tmpl):
+    """edge_limits' squared-length test SPRING_LANES edges at a time on the CPU, as vector
+    operations (the edge-by-edge loop branched on every test); a group lists its edges that
+    may be out in edge order, and most groups have none. Returns the first edge not done and
+    the count listed."""
+    w = ti.static(SPRING_LANES)
+    n_hits = 0
+    for g in range(ne // w):
+        e0 = g * w
+        ux = ti.Vector.zero(float, w)
+        uy = ti.Vector.zero(float, w)
+        for k in ti.static(range(w)):
+            ia, ib = EA[e0 + k], EB[e0 + k]
+            ux[k] = P[2 * ia] - P[2 * ib]
+            uy[k] = P[2 * ia + 1] - P[2 * ib + 1]
+        q = ux * ux + uy * uy
+        out = ti.select((q > lanes(hi2, e0, w)) | (q < lanes(lo2, e0, w)), 1, 0)
+        if out.sum() > 0:
+            for k in ti.static(range(w)):
+                hits[n_hits] = e0 + k
+                n_hits += out[k]
+    return ne // w * w, n_hits
+
+
+@ti.func
 def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, hits: tmpl, ne, EA: tmpl, EB: tmpl, EL0: tmpl, lo2: tmpl,
                 hi2: tmpl, rigid: tmpl, n_rigid, scene: tmpl, FX: tmpl):
     """Position projection (spec §3.5): +-25 % on all edges (Jacobi), then +-3 % on the rigid
@@ -910,7 +979,10 @@ def edge_limits(P: tmpl, CX: tmpl, CY: tmpl, hits: tmpl, ne, EA: tmpl, EB: tmpl,
     divisions for sides that stay inside +-3 %. In a `scene`, the +-25 % correction leaves fixed
     points (FX) where they are, as EvoGym's does."""
     n_hits = 0
-    for e in range(ne):
+    e_from = 0
+    if ti.static(spring_width() == SPRING_LANES):
+        e_from, n_hits = limit_candidate_groups(P, hits, ne, EA, EB, lo2, hi2)
+    for e in range(e_from, ne):
         q = squared_length(point(P, EA[e]) - point(P, EB[e]))
         hits[n_hits] = e
         n_hits += ti.select(q > hi2[e] or q < lo2[e], 1, 0)
@@ -1172,12 +1244,7 @@ def advance_entry(b, n_steps, first, parts: tmpl, part, substeps: tmpl, walker: 
                                   scene, spilled, FX, stage_from, stage_to, ranges)
                     if limits:
                         edge_limits(P, EX, EY, hits, ne, EA, EB, EL0, LO2, HI2, rigid, n_rigid, scene, FX)
-                        for r in range(range_count(ranges)):
-                            k_lo, k_hi = coordinate_span(ranges, r, n_int)
-                            for k in range(k_lo, k_hi):
-                                j = coordinate(L, k, spilled)
-                                U[j] = (P[j] - Q[j]) / DT
-                                Q[j] = P[j]
+                        over_coordinates(ranges, L, n_int, spilled, true_velocities, (P, U, Q))
                         unstable = overlaps > n_robot_surf
             last = True
             if ti.static(parts):
@@ -1185,6 +1252,14 @@ def advance_entry(b, n_steps, first, parts: tmpl, part, substeps: tmpl, walker: 
             if last:
                 finish_step(b, first, substeps, walker, unstable, before, n, n_robot, state, status, metrics, P, V,
                             U, Q)
+
+
+@ti.func
+def true_velocities(j, w: ti.template(), P: tmpl, U: tmpl, Q: tmpl):
+    """After the limits: coordinates j ... j + w - 1's velocity over the substep, and its position kept."""
+    p = lanes(P, j, w)
+    set_lanes(U, j, (p - lanes(Q, j, w)) / DT)
+    set_lanes(Q, j, p)
 
 
 @ti.func
@@ -1279,6 +1354,31 @@ def actuator_goals(b, ne, actions: tmpl, edges: tmpl, EL0: tmpl, goal: tmpl):
 
 
 @ti.func
+def stage_start(j, w: ti.template(), P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl):
+    """A substep's start of coordinates j ... j + w - 1: P0, V0 and the first stage's SP, SV."""
+    p = lanes(P, j, w)
+    v = lanes(V, j, w)
+    set_lanes(P0, j, p)
+    set_lanes(V0, j, v)
+    set_lanes(SP, j, p)
+    set_lanes(SV, j, v)
+
+
+@ti.func
+def stage_sums(j, w: ti.template(), P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl, AV: tmpl, F: tmpl, stage,
+               weight, half):
+    """RK4 stage `stage` of coordinates j ... j + w - 1: its terms into the sums AP, AV and the
+    next stage's SP, SV."""
+    kp = lanes(SV, j, w) * DT
+    kv = lanes(F, j, w) / 1.0 * DT
+    # Stage 0 starts the sums (0 + 1 * k would turn -0.0 into 0.0).
+    set_lanes(AP, j, ti.select(stage == 0, kp, lanes(AP, j, w) + weight * kp))
+    set_lanes(AV, j, ti.select(stage == 0, kv, lanes(AV, j, w) + weight * kv))
+    set_lanes(SP, j, lanes(P0, j, w) + kp * half)
+    set_lanes(SV, j, lanes(V0, j, w) + kv * half)
+
+
+@ti.func
 def integrate(P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl, AV: tmpl, F: tmpl, C: tmpl,
               EX: tmpl, EY: tmpl, n, ne, EA: tmpl, EB: tmpl, EK: tmpl, rest: tmpl, goal: tmpl, L: tmpl, n_int,
               scene: tmpl, listed: tmpl, FX: tmpl, stage_from, stage_to, ranges: tmpl):
@@ -1286,14 +1386,7 @@ def integrate(P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl
     all four on the CPU), contacts C held through them; the last stage updates P and V, in a
     `scene` with the update of fixed points zeroed, as EvoGym's is."""
     if stage_from == 0:
-        for r in range(range_count(ranges)):
-            k_lo, k_hi = coordinate_span(ranges, r, n_int)
-            for k in range(k_lo, k_hi):
-                j = coordinate(L, k, listed)
-                P0[j] = P[j]
-                V0[j] = V[j]
-                SP[j] = P[j]
-                SV[j] = V[j]
+        over_coordinates(ranges, L, n_int, listed, stage_start, (P, V, P0, V0, SP, SV))
     for stage in range(stage_from, stage_to):  # a runtime loop keeps one copy of the forces
         stage_forces(SP, SV, F, C, EX, EY, n, ne, EA, EB, EK, rest, goal, stage == 0, L, n_int, listed, ranges)
         half = 0.5
@@ -1302,17 +1395,7 @@ def integrate(P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl
         weight = 2.0
         if stage == 0 or stage == 3:
             weight = 1.0
-        for r in range(range_count(ranges)):
-            k_lo, k_hi = coordinate_span(ranges, r, n_int)
-            for k in range(k_lo, k_hi):
-                j = coordinate(L, k, listed)
-                kp = SV[j] * DT
-                kv = F[j] / 1.0 * DT
-                # Stage 0 starts the sums (0 + 1 * k would turn -0.0 into 0.0).
-                AP[j] = ti.select(stage == 0, kp, AP[j] + weight * kp)
-                AV[j] = ti.select(stage == 0, kv, AV[j] + weight * kv)
-                SP[j] = P0[j] + kp * half
-                SV[j] = V0[j] + kv * half
+        over_coordinates(ranges, L, n_int, listed, stage_sums, (P0, V0, SP, SV, AP, AV, F, stage, weight, half))
     if stage_to == 4:
         update_points(P, V, P0, V0, AP, AV, L, n_int, scene, listed, FX, ranges)
 
@@ -1321,16 +1404,21 @@ def integrate(P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl
 def update_points(P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, AP: tmpl, AV: tmpl, L: tmpl, n_int, scene: tmpl,
                   listed: tmpl, FX: tmpl, ranges: tmpl):
     """The substep's RK4 update of the integrated points from their sums of stages AP, AV."""
-    for r in range(range_count(ranges)):
-        k_lo, k_hi = coordinate_span(ranges, r, n_int)
-        for k in range(k_lo, k_hi):
-            j = coordinate(L, k, listed)
-            if ti.static(scene):
-                P[j] = P0[j] + ti.select(FX[j] == 1, 0.0, AP[j] / 6.0)
-                V[j] = V0[j] + ti.select(FX[j] == 1, 0.0, AV[j] / 6.0)
-            else:
-                P[j] = P0[j] + AP[j] / 6.0
-                V[j] = V0[j] + AV[j] / 6.0
+    over_coordinates(ranges, L, n_int, listed, rk4_update, (P, V, P0, V0, AP, AV, scene, FX))
+
+
+@ti.func
+def rk4_update(j, w: ti.template(), P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, AP: tmpl, AV: tmpl, scene: tmpl,
+               FX: tmpl):
+    """The substep's RK4 update of coordinates j ... j + w - 1 (in a `scene` none for fixed points)."""
+    dp = lanes(AP, j, w) / 6.0
+    dv = lanes(AV, j, w) / 6.0
+    if ti.static(scene):
+        fixed = ti.Vector([FX[j + k] for k in ti.static(range(w))])
+        dp = ti.select(fixed == 1, 0.0, dp)
+        dv = ti.select(fixed == 1, 0.0, dv)
+    set_lanes(P, j, lanes(P0, j, w) + dp)
+    set_lanes(V, j, lanes(V0, j, w) + dv)
 
 
 @ti.func
