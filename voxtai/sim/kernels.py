@@ -208,19 +208,49 @@ def coordinate_span(ranges: tmpl, r, n_int):
     return lo, hi
 
 
+SCALAR = 0  # lanes() and the point loops' bodies: a scalar, not a vector of lanes
+
+
 @ti.func
 def lanes(A: tmpl, j, w: ti.template()):
-    """A[j] ... A[j + w - 1] as one vector."""
-    v = ti.Vector.zero(float, w)
-    for k in ti.static(range(w)):
-        v[k] = A[j + k]
-    return v
+    """A[j] ... A[j + w - 1] as one vector of w lanes; A[j] itself for w = SCALAR."""
+    if ti.static(w == SCALAR):
+        return A[j]
+    else:
+        v = ti.Vector.zero(float, w)
+        for k in ti.static(range(w)):
+            v[k] = A[j + k]
+        return v
 
 
 @ti.func
-def set_lanes(A: tmpl, j, v):
-    for k in ti.static(range(v.n)):
-        A[j + k] = v[k]
+def flag_lanes(A: tmpl, j, w: ti.template()):
+    """lanes() of an integer array."""
+    if ti.static(w == SCALAR):
+        return A[j]
+    else:
+        v = ti.Vector.zero(ti.i32, w)
+        for k in ti.static(range(w)):
+            v[k] = A[j + k]
+        return v
+
+
+@ti.func
+def set_lanes(A: tmpl, j, v, w: ti.template()):
+    if ti.static(w == SCALAR):
+        A[j] = v
+    else:
+        for k in ti.static(range(w)):
+            A[j + k] = v[k]
+
+
+@ti.func
+def lane_indices(j, w: ti.template()):
+    """j ... j + w - 1 (as lanes() reads them)."""
+    if ti.static(w == SCALAR):
+        return j
+    else:
+        return ti.Vector([j + k for k in ti.static(range(w))])
 
 
 def point_width(listed) -> int:
@@ -231,23 +261,28 @@ def point_width(listed) -> int:
 
 @ti.func
 def over_coordinates(ranges: tmpl, L: tmpl, n_int, listed: tmpl, body: ti.template(), args: ti.template()):
-    """body(j, w, *args) on the integrated coordinates, w of them from j. On the CPU's thread-local
-    arrays the first run (from coordinate 0: the robot's points come first) goes in groups of
-    point_width(), indexed from the loop's own counter so that LLVM sees their lanes contiguous
-    (its vectoriser took the coordinate loop two at a time, with the RK4 stage's branches inside);
-    the bodies are elementwise, so a group's lanes compute what the coordinate loop did. The rest
-    of the first run, and the other runs of coordinate_span(), go one coordinate at a time."""
-    k_from = 0
+    """body(j, w, *args) on the integrated coordinates, w lanes from j (SCALAR: j alone). On the
+    CPU's thread-local arrays the first run (from coordinate 0: the robot's points come first)
+    goes in groups of point_width(), indexed from the loop's own counter so that LLVM sees their
+    lanes contiguous (its vectoriser took the coordinate loop two at a time, with the RK4 stage's
+    branches inside), and its last few coordinates as one-lane vectors, a loop LLVM leaves as it
+    is (its vectorised form costs more for so few). The other runs of coordinate_span() go one
+    scalar coordinate at a time, as LLVM vectorises them. The bodies are elementwise, so each lane
+    computes what the scalar loop did."""
+    r_from = 0
     if ti.static(point_width(listed) > 1):
         w = ti.static(point_width(listed))
         lo, hi = coordinate_span(ranges, 0, n_int)  # lo == 0 (integrated_ranges)
         for g in range(hi // w):
             body(g * w, w, *args)
-        k_from = hi // w * w
-    for r in range(range_count(ranges)):
-        k_lo, k_hi = coordinate_span(ranges, r, n_int)
-        for k in range(ti.max(k_lo, k_from), k_hi):
-            body(coordinate(L, k, listed), 1, *args)
+        for k in range(hi // w * w, hi):
+            body(k, 1, *args)
+        r_from = 1
+    if ti.static(ranged(ranges) or point_width(listed) == 1):  # else the first run was all
+        for r in range(r_from, range_count(ranges)):
+            k_lo, k_hi = coordinate_span(ranges, r, n_int)
+            for k in range(k_lo, k_hi):
+                body(coordinate(L, k, listed), SCALAR, *args)
 
 
 @ti.func
@@ -859,9 +894,9 @@ def scatter_groups(F: tmpl, SX: tmpl, SY: tmpl, ne, E: tmpl, sign: ti.template()
 def force_sum(j, w: ti.template(), F: tmpl, SV: tmpl, C: tmpl):
     """F of coordinates j ... j + w - 1: springs, drag, gravity on the y coordinates, contacts."""
     f = lanes(F, j, w) + lanes(SV, j, w) * (-DRAG)
-    odd = ti.Vector([(j + k) & 1 for k in ti.static(range(w))])  # (j % 2 pays for floor semantics)
+    odd = lane_indices(j, w) & 1  # (j % 2 pays for floor semantics)
     f = ti.select(odd == 1, f + 1.0 * (-GRAVITY), f)
-    set_lanes(F, j, f + lanes(C, j, w))
+    set_lanes(F, j, f + lanes(C, j, w), w)
 
 
 @ti.func
@@ -1258,8 +1293,8 @@ def advance_entry(b, n_steps, first, parts: tmpl, part, substeps: tmpl, walker: 
 def true_velocities(j, w: ti.template(), P: tmpl, U: tmpl, Q: tmpl):
     """After the limits: coordinates j ... j + w - 1's velocity over the substep, and its position kept."""
     p = lanes(P, j, w)
-    set_lanes(U, j, (p - lanes(Q, j, w)) / DT)
-    set_lanes(Q, j, p)
+    set_lanes(U, j, (p - lanes(Q, j, w)) / DT, w)
+    set_lanes(Q, j, p, w)
 
 
 @ti.func
@@ -1358,10 +1393,10 @@ def stage_start(j, w: ti.template(), P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, SP: t
     """A substep's start of coordinates j ... j + w - 1: P0, V0 and the first stage's SP, SV."""
     p = lanes(P, j, w)
     v = lanes(V, j, w)
-    set_lanes(P0, j, p)
-    set_lanes(V0, j, v)
-    set_lanes(SP, j, p)
-    set_lanes(SV, j, v)
+    set_lanes(P0, j, p, w)
+    set_lanes(V0, j, v, w)
+    set_lanes(SP, j, p, w)
+    set_lanes(SV, j, v, w)
 
 
 @ti.func
@@ -1372,10 +1407,10 @@ def stage_sums(j, w: ti.template(), P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl, AP: 
     kp = lanes(SV, j, w) * DT
     kv = lanes(F, j, w) / 1.0 * DT
     # Stage 0 starts the sums (0 + 1 * k would turn -0.0 into 0.0).
-    set_lanes(AP, j, ti.select(stage == 0, kp, lanes(AP, j, w) + weight * kp))
-    set_lanes(AV, j, ti.select(stage == 0, kv, lanes(AV, j, w) + weight * kv))
-    set_lanes(SP, j, lanes(P0, j, w) + kp * half)
-    set_lanes(SV, j, lanes(V0, j, w) + kv * half)
+    set_lanes(AP, j, ti.select(stage == 0, kp, lanes(AP, j, w) + weight * kp), w)
+    set_lanes(AV, j, ti.select(stage == 0, kv, lanes(AV, j, w) + weight * kv), w)
+    set_lanes(SP, j, lanes(P0, j, w) + kp * half, w)
+    set_lanes(SV, j, lanes(V0, j, w) + kv * half, w)
 
 
 @ti.func
@@ -1414,11 +1449,11 @@ def rk4_update(j, w: ti.template(), P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, AP: tm
     dp = lanes(AP, j, w) / 6.0
     dv = lanes(AV, j, w) / 6.0
     if ti.static(scene):
-        fixed = ti.Vector([FX[j + k] for k in ti.static(range(w))])
+        fixed = flag_lanes(FX, j, w)
         dp = ti.select(fixed == 1, 0.0, dp)
         dv = ti.select(fixed == 1, 0.0, dv)
-    set_lanes(P, j, lanes(P0, j, w) + dp)
-    set_lanes(V, j, lanes(V0, j, w) + dv)
+    set_lanes(P, j, lanes(P0, j, w) + dp, w)
+    set_lanes(V, j, lanes(V0, j, w) + dv, w)
 
 
 @ti.func
