@@ -170,13 +170,15 @@ def integrated_ranges(ranges: tmpl, L: tmpl, n_int):
     indices (ranges[0] runs, run r from ranges[1 + 2r] to ranges[2 + 2r]), so that a thread-local
     entry's point loops run over contiguous coordinates, which vectorise. A run takes in gaps of up
     to RANGE_GAP points, and the last run whatever follows it: integrating a fixed point deeper in
-    gives the bits of leaving it (mesh.integrated_points), so only the time differs."""
+    gives the bits of leaving it (mesh.integrated_points), so only the time differs. The first run
+    starts at point 0 (a scene's robot, always integrated, comes first), which over_coordinates()
+    takes in vector groups."""
     count = 0
     hi = 0
     for k in range(n_int):
         i = L[k]
         if count == 0 or (i - hi > RANGE_GAP and count < MAX_RANGES):
-            ranges[1 + 2 * count] = ti.select(count == 0, 0, i)  # the first from point 0 (the robot's)
+            ranges[1 + 2 * count] = ti.select(count == 0, 0, i)
             count += 1
         hi = i + 1
         ranges[2 * count] = hi
