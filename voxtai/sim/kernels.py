@@ -226,18 +226,6 @@ def lanes(A: tmpl, j, w: ti.template()):
 
 
 @ti.func
-def flag_lanes(A: tmpl, j, w: ti.template()):
-    """lanes() of an integer array."""
-    if ti.static(w == SCALAR):
-        return A[j]
-    else:
-        v = ti.Vector.zero(ti.i32, w)
-        for k in ti.static(range(w)):
-            v[k] = A[j + k]
-        return v
-
-
-@ti.func
 def set_lanes(A: tmpl, j, v, w: ti.template()):
     if ti.static(w == SCALAR):
         A[j] = v
@@ -1434,24 +1422,18 @@ def integrate(P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, SP: tmpl, SV: tmpl, AP: tmpl
             weight = 1.0
         over_coordinates(ranges, L, n_int, listed, stage_sums, (P0, V0, SP, SV, AP, AV, F, stage, weight, half))
     if stage_to == 4:
-        update_points(P, V, P0, V0, AP, AV, L, n_int, scene, listed, FX, ranges)
-
-
-@ti.func
-def update_points(P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, AP: tmpl, AV: tmpl, L: tmpl, n_int, scene: tmpl,
-                  listed: tmpl, FX: tmpl, ranges: tmpl):
-    """The substep's RK4 update of the integrated points from their sums of stages AP, AV."""
-    over_coordinates(ranges, L, n_int, listed, rk4_update, (P, V, P0, V0, AP, AV, scene, FX))
+        over_coordinates(ranges, L, n_int, listed, rk4_update, (P, V, P0, V0, AP, AV, scene, FX))
 
 
 @ti.func
 def rk4_update(j, w: ti.template(), P: tmpl, V: tmpl, P0: tmpl, V0: tmpl, AP: tmpl, AV: tmpl, scene: tmpl,
                FX: tmpl):
-    """The substep's RK4 update of coordinates j ... j + w - 1 (in a `scene` none for fixed points)."""
+    """The substep's RK4 update of coordinates j ... j + w - 1 from their sums of stages AP, AV
+    (in a `scene` none for fixed points)."""
     dp = lanes(AP, j, w) / 6.0
     dv = lanes(AV, j, w) / 6.0
     if ti.static(scene):
-        fixed = flag_lanes(FX, j, w)
+        fixed = lanes(FX, j, w)  # FX's 0 / 1 as reals: the same mask
         dp = ti.select(fixed == 1, 0.0, dp)
         dv = ti.select(fixed == 1, 0.0, dv)
     set_lanes(P, j, lanes(P0, j, w) + dp, w)
