@@ -486,10 +486,24 @@ def pinned_boxes(P: tmpl, box: tmpl, surface: tmpl, n_move, n_surf, nv, VP: tmpl
 
 
 @ti.func
-def terrain_range(x_lo, x_hi, walker: tmpl, ter_cells: tmpl):
+def terrain_top(walker: tmpl, ter_geom: tmpl):
+    """The highest top (box y_hi) of the task's terrain voxels, once per call: a box whose bottom
+    lies above it meets none of them (terrain_range)."""
+    top = -1e30
+    if ti.static(not walker):
+        for t in range(ter_geom.shape[0]):
+            top = ti.max(top, ter_geom[t, 11])
+    return top
+
+
+@ti.func
+def terrain_range(x_lo, x_hi, walker: tmpl, ter_cells: tmpl, ter_top):
     """The terrain voxels that can touch the box x_lo..x_hi: a conservative index range, which
     contacts() then tests box by box. Returns g_lo (first column), r_lo (first row), n_rows and
-    the count of candidates (0 where the cells' prefix sums show no terrain voxel in the range).
+    the count of candidates (0 where the cells' prefix sums show no terrain voxel in the range,
+    and without any cell arithmetic where the box's bottom lies above ter_top, terrain_top():
+    most of a robot's voxels, and most loose blocks, are above every terrain voxel, and the box
+    test that the scan would make, y_lo <= top, fails for all of them).
 
     Index ranges are clamped as floats before the cast to integers: a box that has run off to
     huge, infinite or NaN coordinates then gives an empty range, not an integer overflow (a range
@@ -504,7 +518,7 @@ def terrain_range(x_lo, x_hi, walker: tmpl, ter_cells: tmpl):
         g_hi = ti.min(ti.cast(ti.floor(track[1]), ti.i32) + 1, GROUND_VOXELS - 1)
         if x_lo[1] <= H:
             n_terrain = ti.max(g_hi - g_lo + 1, 0)
-    else:
+    elif x_lo[1] <= ter_top:
         # Cell (r, c) spans [c h, (c + 1) h] x [r h, (r + 1) h] up to round-off, so only cells
         # with x_lo / h - 1 <= c <= x_hi / h can touch the box; CELL_SLACK covers the round-off.
         grid = ti.Vector([ter_cells.shape[2] + 2.0, ter_cells.shape[1] + 2.0])
@@ -668,7 +682,7 @@ def scene_candidates(box: tmpl, cand: tmpl, starts: tmpl, ix, n_surf, nv, x_lo, 
 @ti.func
 def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move, n, nv, VP: tmpl, VF: tmpl,
              VRC: tmpl, VB: tmpl, pair_bits: tmpl, cand: tmpl, starts: tmpl, walker: tmpl, scene: tmpl,
-             listed: tmpl, ter_geom: tmpl, ter_flags: tmpl, ter_cells: tmpl, x_from, x_to, zero):
+             listed: tmpl, ter_geom: tmpl, ter_flags: tmpl, ter_cells: tmpl, ter_top, x_from, x_to, zero):
     """Contact forces C from P and vel_true U; returns the instability count (spec §3.6, §4).
     Surface voxels X = x_from ... x_to - 1 of the n_move movable ones, C zeroed first where `zero`
     (all of them at once on the CPU; a few launches' shares on Vulkan, advance_entry's `parts`).
@@ -715,7 +729,7 @@ def contacts(P: tmpl, U: tmpl, C: tmpl, box: tmpl, surface: tmpl, n_surf, n_move
         yflags = ti.Vector([0, 0, 0, 0])
         x_lo = ti.Vector([box[ix, 0], box[ix, 1]])
         x_hi = ti.Vector([box[ix, 2], box[ix, 3]])
-        g_lo, r_lo, n_rows, n_terrain = terrain_range(x_lo, x_hi, walker, ter_cells)
+        g_lo, r_lo, n_rows, n_terrain = terrain_range(x_lo, x_hi, walker, ter_cells, ter_top)
         # Robot pairs once (X < Y), then terrain; one loop keeps one inlined copy of penetrate().
         # In a scene the pairs are the candidates Y > X whose boxes meet X's (chunk_candidates).
         first_it = ix + 1
@@ -1239,6 +1253,7 @@ def advance_entry(b, n_steps, first, parts: tmpl, part, substeps: tmpl, walker: 
     if ti.static(scene):
         pinned_boxes(P, box, surface, n_move, n_surf, nv, VP)
     actuator_goals(b, ne, actions, edges, EL0, goal)
+    ter_top = terrain_top(walker, ter_geom)
     for _ in range(n_steps):
         if status[b, DONE] == 0:
             before = com_x(P, n_robot)
@@ -1260,7 +1275,7 @@ def advance_entry(b, n_steps, first, parts: tmpl, part, substeps: tmpl, walker: 
                     if x_to > x_from or not ti.static(parts):
                         overlaps = contacts(P, U, C, box, surface, n_surf, n_move, n, nv, VP, VF, VRC, VB, pair_bits,
                                             cand, starts, walker, scene, ti.static(scene and not spilled), ter_geom,
-                                            ter_flags, ter_cells, x_from, x_to, x_from == 0)
+                                            ter_flags, ter_cells, ter_top, x_from, x_to, x_from == 0)
                     if ti.static(parts):  # the overlaps counted so far in this substep
                         overlaps += ti.select(part == 0, 0, carry[0])
                         carry[0] = overlaps
