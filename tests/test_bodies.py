@@ -28,7 +28,7 @@ def cases(steps: int | None = None):
 
 
 @pytest.fixture(scope="module")
-def short_replays():
+def short_replays(world_kernels):
     group = cases(QUICK_STEPS)
     return group, replay(group)
 
@@ -123,6 +123,7 @@ def test_world_inputs_of_a_package_task():
     assert torch.allclose(world[0, :2], package - robot)
 
 
+@pytest.mark.usefixtures("world_kernels")  # the worlds' kernels: conftest.py
 def test_a_large_world_keeps_each_entry_to_itself():
     """Climber-v1's pipe (300 points) in global scratch rows (kernels.advance's `spilled`, as
     Vulkan runs it): a robot steps the same bits alone as beside other robots, and the pipe,

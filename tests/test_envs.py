@@ -57,6 +57,7 @@ def test_gymnasium_checker_passes_on_other_tasks(task):
     check_env(env.unwrapped, skip_render_check=True)
 
 
+@pytest.mark.usefixtures("world_kernels")  # the worlds' kernels: conftest.py
 @pytest.mark.filterwarnings("ignore:.*symmetric and normalized space", "ignore:.*is out of date")
 def test_gymnasium_checker_passes_on_every_task_with_other_bodies_or_draws():
     from gymnasium.utils.env_checker import check_env

@@ -34,6 +34,7 @@ def test_general_terrain_path_is_bit_identical_to_the_walker_fast_path():
     assert np.abs(runs[0][-1] - runs[0][0]).max() > 1e-3  # the robots did move
 
 
+@pytest.mark.usefixtures("world_kernels")  # the worlds' kernels: conftest.py
 def test_no_position_is_negative_zero():
     # edge_limits skips the zero corrections of edges within their limits; that is exact because
     # x + 0.0 == x bit for bit unless x is -0.0, which no position may be (at reset or later)

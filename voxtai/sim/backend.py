@@ -126,6 +126,17 @@ def current_backend() -> Backend | None:
     return _current
 
 
+def reload_offline_cache() -> None:
+    """Initialise Taichi again for the current backend: Taichi reads its offline cache's index once
+    per initialisation, so a kernel that another process has compiled into the cache since would be
+    compiled again here, not loaded (the test suite compiles kernels in background processes,
+    tests/kernel_cache.py). This process's own kernels go to the cache as its old program ends."""
+    global _current
+    backend, _current = _current, None
+    if backend is not None:
+        use_backend(backend.arch, backend.precision)
+
+
 def has_vulkan_device() -> bool:
     """A Vulkan loader with at least one physical device (asked of the loader directly: Taichi
     falls back to the CPU with only a warning when it finds none)."""
