@@ -33,6 +33,7 @@ _warm_ups = {}
 WARM_UPS = {"kernel_cache": [], "world_kernels": ["--worlds"]}
 
 
+@pytest.hookimpl(trylast=True)  # after -m and -k have deselected
 def pytest_collection_modifyitems(session, config, items):
     """Start compiling the kernels of child processes and of the worlds' replays as soon as a
     collected test needs them, beside the first tests: the suite runs in one process, so a 2-core
