@@ -6,20 +6,22 @@ alone against one EvoGym process, in the same rounds as the bench itself.
 
 `voxtai bench --task T` advances one env step per kernel launch, with the task's reward and
 termination judged after each (actions change every step). Two more batches of the same bodies
-judge nothing: one still advances one step per launch (the bench without its task layer), the
-other holds each sine action for `--hold` env steps in one launch, so that the launch, the
-per-robot setup and the state copies are paid once per `hold` steps: its rate is what the
-one-step bench would reach if all of that cost nothing. Each round times EvoGym first, then the
-three voxtai batches, moments apart (this kind of VM drifts by tens of percent in minutes);
-ratios are medians of the rounds' ratios. The next column is the kernel's time per robot-step and
-per core, next to the time per robot-step per core that 40x EvoGym allows. The last is the
-divider's floor: the time per robot-step per core that the square root and the division of every
-live spring in every RK4 stage (EvoGym's arithmetic, which no bit-identical kernel can skip) take
-alone at the machine's packed rate (bench_divider.py's contiguous loop, SPRING_LANES to a vector,
-timed here), for the batch's mean count of live springs. "spring loop us" is the same count at the
-rate of the kernel's own spring loop, timed here on its path for that world (thread-local arrays,
-or a spilled entry's global rows): what the spring forces alone cost a robot-step of this kernel,
-however fast everything else were. Without --vs-evogym only voxtai's
+judge nothing: one still advances one step per launch (the bench without its task layer), the other
+holds each sine action for `--hold` env steps in one launch, so that the launch, the per-robot
+setup and the state copies are paid once per `hold` steps: its rate is what the one-step bench
+would reach if all of that cost nothing. Each round times EvoGym first, then the three voxtai
+batches in turns (`hold` steps of the bench, `hold` of the bare batch, one launch of the held one,
+and again), each batch's time summed over the round: this kind of VM drifts by tens of percent in
+minutes, and timed one after the other the batches could each see another speed (once the bench ran
+faster than its own kernel held). Ratios are medians of the rounds' ratios. The next column is the
+kernel's time per robot-step and per core, next to the time per robot-step per core that 40x EvoGym
+allows. The last is the divider's floor: the time per robot-step per core that the square root and
+the division of every live spring in every RK4 stage (EvoGym's arithmetic, which no bit-identical
+kernel can skip) take alone at the machine's packed rate (bench_divider.py's contiguous loop,
+SPRING_LANES to a vector, timed here), for the batch's mean count of live springs. "spring loop us"
+is the same count at the rate of the kernel's own spring loop, timed here on its path for that
+world (thread-local arrays, or a spilled entry's global rows): what the spring forces alone cost a
+robot-step of this kernel, however fast everything else were. Without --vs-evogym only voxtai's
 rates are printed.
 """
 
@@ -27,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import time
 
 import numpy as np
 from rich.console import Console
@@ -34,7 +37,7 @@ from rich.progress import Progress
 from rich.table import Table
 
 from bench_divider import spilled_ns, spring_loop_ns
-from voxtai.bench import bench_bodies, run_evogym, sine_schedule, timed_rate
+from voxtai.bench import bench_bodies, run_evogym, sine_schedule
 from voxtai.sim.backend import use_backend
 from voxtai.sim.body import named_body
 from voxtai.sim.kernels import SUBSTEPS
@@ -88,6 +91,23 @@ class TaskBatches:
         self.held.step(sine_schedule(self.held, self.t), self.hold)
         self.t += 1
 
+    def interleaved_rates(self, steps: int) -> list[float]:
+        """Robot-steps/s of the bench, the bare batch and the held one over about `steps` env
+        steps each, in turns of `hold` steps, so that the VM's drift within the round reaches all
+        three alike (ended robots stop counting)."""
+        turns = ((self.stepped, self.one_step, self.hold), (self.bare, self.bare_step, self.hold),
+                 (self.held, self.held_steps, 1))
+        counted, spent = [0, 0, 0], [0.0, 0.0, 0.0]
+        for _ in range(max(1, steps // self.hold)):
+            for k, (sim, advance, calls) in enumerate(turns):
+                before = int(sim.steps.sum())
+                start = time.perf_counter()
+                for _ in range(calls):
+                    advance()
+                spent[k] += time.perf_counter() - start
+                counted[k] += int(sim.steps.sum()) - before
+        return [c / s for c, s in zip(counted, spent)]
+
 
 def row(evogym: np.ndarray, stepped: np.ndarray, bare: np.ndarray, held: np.ndarray, threads: int,
         floor_us: float, springs_us: float) -> list[str]:
@@ -130,9 +150,8 @@ def main() -> None:
             evogym, stepped, bare, held = [], [], [], []
             for _ in range(args.rounds):
                 evogym.append(run_evogym(args.vs_evogym, 8, 200, task) if args.vs_evogym else math.nan)
-                stepped.append(timed_rate(batches.stepped, batches.one_step, args.steps))
-                bare.append(timed_rate(batches.bare, batches.bare_step, args.steps))
-                held.append(timed_rate(batches.held, batches.held_steps, max(1, args.steps // args.hold)))
+                for series, rate in zip((stepped, bare, held), batches.interleaved_rates(args.steps)):
+                    series.append(rate)
                 progress.advance(bar)
             per_edge_us = batches.live_springs * RK4_STAGES * SUBSTEPS / 1e3
             springs_us = per_edge_us * ns["spilled" if batches.held.spilled else "local"]
