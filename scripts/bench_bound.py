@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import time
 
 import numpy as np
 from rich.console import Console
@@ -37,7 +36,7 @@ from rich.progress import Progress
 from rich.table import Table
 
 from bench_divider import spilled_ns, spring_loop_ns
-from voxtai.bench import bench_bodies, run_evogym, sine_schedule
+from voxtai.bench import bench_bodies, run_evogym, sine_schedule, timed_steps
 from voxtai.sim.backend import use_backend
 from voxtai.sim.body import named_body
 from voxtai.sim.kernels import SUBSTEPS
@@ -100,12 +99,9 @@ class TaskBatches:
         counted, spent = [0, 0, 0], [0.0, 0.0, 0.0]
         for _ in range(max(1, steps // self.hold)):
             for k, (sim, advance, calls) in enumerate(turns):
-                before = int(sim.steps.sum())
-                start = time.perf_counter()
-                for _ in range(calls):
-                    advance()
-                spent[k] += time.perf_counter() - start
-                counted[k] += int(sim.steps.sum()) - before
+                done, seconds = timed_steps(sim, advance, calls)
+                counted[k] += done
+                spent[k] += seconds
         return [c / s for c, s in zip(counted, spent)]
 
 

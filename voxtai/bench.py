@@ -88,13 +88,20 @@ class _Timed:
         return timed_rate(self.sim, advance, steps)
 
 
-def timed_rate(sim: BatchSim, advance, calls: int) -> float:
-    """Robot-steps per second of `sim` over `calls` calls of `advance` (ended robots stop counting)."""
+def timed_steps(sim: BatchSim, advance, calls: int) -> tuple[int, float]:
+    """Robot-steps of `sim` over `calls` calls of `advance` (ended robots stop counting), and the
+    seconds they took."""
     before = int(sim.steps.sum())
     start = time.perf_counter()
     for _ in range(calls):
         advance()
-    return (int(sim.steps.sum()) - before) / (time.perf_counter() - start)
+    return int(sim.steps.sum()) - before, time.perf_counter() - start
+
+
+def timed_rate(sim: BatchSim, advance, calls: int) -> float:
+    """Robot-steps per second of `sim` over `calls` calls of `advance` (timed_steps)."""
+    steps, seconds = timed_steps(sim, advance, calls)
+    return steps / seconds
 
 
 def run_bench(batches: list[int], precisions: list[str], arch: str, steps: int, rounds: int = 3,
